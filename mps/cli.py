@@ -1,0 +1,363 @@
+"""The `mpsbench` command line.
+
+Bad input exits with code 2 and one line naming what was wrong; a run that
+blows up exits with code 3 after writing its last good state. Solver modules
+are imported only when used (FiPy parses sys.argv on import, so it is never
+imported while our own arguments are in sys.argv: see reference/fipy_solver.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+EXIT_BAD_INPUT = 2
+EXIT_BLOWUP = 3
+
+GRID_SOLVERS = {
+    "projection": ("reference.projection", "run_projection"),
+    "fipy": ("reference.fipy_solver", "run_fipy"),
+    "pypde": ("reference.pypde_solver", "run_pypde"),
+}
+SOLVERS = ("mps", *GRID_SOLVERS)
+
+# Command-line flag -> MPS options key (the options-TOML keys; see mps/options.py).
+MPS_FLAGS = {
+    "particles": "particles",
+    "spacing": "spacing",
+    "arrangement": "arrangement",
+    "jitter": "jitter_amplitude",
+    "arrangement_seed": "arrangement_seed",
+    "re_laplacian": "re_laplacian",
+    "re_gradient": "re_gradient",
+    "ppe_source": "ppe_source",
+    "gradient": "gradient",
+    "laplacian": "laplacian",
+    "shifting": "shifting",
+    "viscosity": "viscosity",
+    "diffusion": "diffusion",
+    "courant": "courant",
+    "linear_solver": "linear_solver",
+    "tolerance": "tolerance",
+    "checkpoint_every": "checkpoint_every",
+    "max_steps": "max_steps",
+}
+
+
+class InputError(ValueError):
+    """Bad input found by the CLI itself."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        # One line, no usage dump: the message names what was wrong.
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def _input_errors() -> tuple[type[BaseException], ...]:
+    """Every exception type that means 'the user gave bad input'."""
+    from mps.io import RunFileError
+    from mps.scene import SceneError
+    from reference.grid import GridSpecError, UnsupportedScene
+
+    errors: list[type[BaseException]] = [
+        InputError,
+        SceneError,
+        RunFileError,
+        GridSpecError,
+        UnsupportedScene,
+    ]
+    try:
+        from mps.options import OptionsError
+
+        errors.append(OptionsError)
+    except ImportError:
+        pass
+    return tuple(errors)
+
+
+def _blowup_error() -> tuple[type[BaseException], ...]:
+    try:
+        from mps.run import SimulationBlowup
+
+        return (SimulationBlowup,)
+    except ImportError:
+        return ()
+
+
+# --------------------------------------------------------------------------- commands
+
+
+def cmd_scenes(args: argparse.Namespace) -> int:
+    from mps.scene import builtin_scene_names, load_scene
+
+    for name in builtin_scene_names():
+        print(f"{name:12s} {load_scene(name).description.splitlines()[0]}")
+    return 0
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    from mps.scene import load_scene
+
+    print(load_scene(args.scene, args.set).to_toml(), end="")
+    return 0
+
+
+def _solver_function(solver: str) -> Callable[..., Any]:
+    if solver == "mps":
+        module_name, function = "mps.run", "run_mps"
+    else:
+        module_name, function = GRID_SOLVERS[solver]
+    try:
+        module = importlib.import_module(module_name)
+        return getattr(module, function)
+    except (ImportError, AttributeError) as exc:
+        raise InputError(
+            f"--solver {solver}: this solver is not available in this build yet ({exc})"
+        ) from None
+
+
+def _mps_options(args: argparse.Namespace) -> Any:
+    from mps.options import MPSOptions
+
+    data: dict[str, Any] = {}
+    if args.options:
+        path = Path(args.options)
+        if not path.exists():
+            raise InputError(f"--options {args.options}: no such file")
+        data.update(MPSOptions.from_toml(path).to_dict())
+    for flag, key in MPS_FLAGS.items():
+        value = getattr(args, flag, None)
+        if value is not None:
+            data[key] = value
+    if args.particles is not None and "spacing" in data and args.spacing is None:
+        data.pop("spacing")
+    if args.spacing is not None and "particles" in data and args.particles is None:
+        data.pop("particles")
+    return MPSOptions.from_dict(data)
+
+
+def default_output(scene_name: str, solver: str, resolution: str) -> Path:
+    return Path("runs") / f"{scene_name}-{solver}-{resolution}.nc"
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from mps.io import write_run
+    from mps.scene import load_scene
+
+    scene = load_scene(args.scene, args.set)
+    progress = not args.quiet
+    started = time.perf_counter()
+    if args.solver == "mps":
+        for flag in ("grid",):
+            if getattr(args, flag) is not None:
+                raise InputError(f"--{flag} applies to grid solvers, not to --solver mps")
+        options = _mps_options(args)
+        run_mps = _solver_function("mps")
+        resolution = f"N{options.particles}" if options.particles else f"l0{options.spacing}"
+        out = Path(args.out) if args.out else default_output(scene.name, "mps", resolution)
+        run_mps(scene, options, out=out, progress=progress, resume=args.resume)
+    else:
+        mps_only = [f for f in MPS_FLAGS if getattr(args, f, None) is not None]
+        if args.options or args.resume or mps_only:
+            given = ", ".join("--" + f.replace("_", "-") for f in mps_only) or "--options/--resume"
+            raise InputError(f"{given}: MPS options do not apply to --solver {args.solver}")
+        from reference.grid import parse_grid
+
+        grid = args.grid if args.grid is not None else "200"
+        nx, ny = parse_grid(grid, scene)
+        run = _solver_function(args.solver)
+        out = Path(args.out) if args.out else default_output(scene.name, args.solver, f"{nx}x{ny}")
+        ds = run(scene, (nx, ny), progress=progress)
+        write_run(ds, out)
+    if not args.quiet:
+        print(f"wrote {out} ({time.perf_counter() - started:.1f} s)")
+    return 0
+
+
+def cmd_arrangement(args: argparse.Namespace) -> int:
+    try:
+        from mps.arrangements import make_relaxed_arrangement
+    except ImportError:
+        raise InputError(
+            "arrangement relaxed: not available in this build yet (issue 5, Benard run)"
+        ) from None
+    from mps.scene import load_scene
+
+    box = load_scene("benard", [f"domain.Lx={args.Lx}", f"domain.Ly={args.Ly}"])
+    path = make_relaxed_arrangement(box, args.particles, force=args.force, progress=not args.quiet)
+    print(path)
+    return 0
+
+
+def cmd_reference(args: argparse.Namespace) -> int:
+    try:
+        from reference.converged import make_converged_reference
+    except ImportError:
+        raise InputError("reference converged: not available in this build yet") from None
+    levels = tuple(int(v) for v in args.levels.split(","))
+    if len(levels) != 3 or sorted(levels) != list(levels):
+        raise InputError(f"--levels {args.levels}: give three increasing grids, e.g. 200,400,800")
+    path = make_converged_reference(Path(args.out), levels=levels, progress=not args.quiet)
+    print(path)
+    return 0
+
+
+def cmd_study(args: argparse.Namespace) -> int:
+    try:
+        module = importlib.import_module(f"comparisons.studies.{args.study}")
+    except ImportError:
+        raise InputError(f"study {args.study}: not available in this build yet") from None
+    path = module.run_study(quick=args.quick, scheduler=args.scheduler, progress=not args.quiet)
+    print(path)
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    try:
+        from comparisons.report import make_report
+    except ImportError:
+        raise InputError("compare: the report is not available in this build yet") from None
+    path = make_report(quick=args.quick, full=args.full, scheduler=args.scheduler)
+    print(path)
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    out_dir = Path(args.out)
+    written = []
+    for module_name, function in (
+        ("mps.bench", "run_bench"),
+        ("reference.bench", "run_reference_bench"),
+    ):
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as exc:
+            print(f"skipping {module_name}: not available ({exc})")
+            continue
+        written.append(getattr(module, function)(out_dir, quick=args.quick))
+    for path in written:
+        print(path)
+    return 0
+
+
+# --------------------------------------------------------------------------- parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="mpsbench",
+        description="MPS particle method vs Eulerian references for 2-D Boussinesq convection.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("scenes", help="list the built-in scenes")
+    p.set_defaults(func=cmd_scenes)
+
+    p = sub.add_parser("show", help="print a scene's resolved TOML")
+    p.add_argument("scene", help="built-in scene name or path to a scene TOML")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scene key, e.g. physics.Ra=1e4 (repeatable)",
+    )
+    p.set_defaults(func=cmd_show)
+
+    p = sub.add_parser("run", help="run one scene with one solver")
+    p.add_argument("scene", help="built-in scene name or path to a scene TOML")
+    p.add_argument("--solver", choices=SOLVERS, default="mps")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scene key, e.g. physics.Ra=1e4 (repeatable)",
+    )
+    p.add_argument("--out", help="run file to write (default runs/SCENE-SOLVER-RES.nc)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--grid", help="grid solvers: N cells per unit length, or NXxNY")
+    m = p.add_argument_group("MPS method options (also from --options FILE.toml)")
+    m.add_argument("--options", help="MPS options TOML; flags override it")
+    m.add_argument("--particles", type=int, help="fluid particle count N (l0 = sqrt(area/N))")
+    m.add_argument("--spacing", type=float, help="particle spacing l0 (instead of --particles)")
+    m.add_argument("--arrangement", help="lattice | hex | jitter | relaxed | PATH to a run file")
+    m.add_argument("--jitter", type=float, help="jitter amplitude as a fraction of l0")
+    m.add_argument("--arrangement-seed", type=int)
+    m.add_argument("--re-laplacian", type=float, help="Laplacian radius in units of l0 [4.0]")
+    m.add_argument("--re-gradient", type=float, help="gradient/density radius in l0 [2.1]")
+    m.add_argument("--ppe-source", help="pressure Poisson source [density]")
+    m.add_argument("--gradient", help="pressure gradient operator variant")
+    m.add_argument("--laplacian", help="Laplacian operator variant")
+    m.add_argument("--shifting", help="particle shifting variant")
+    m.add_argument("--viscosity", choices=("implicit", "explicit"))
+    m.add_argument("--diffusion", choices=("implicit", "explicit"))
+    m.add_argument("--courant", type=float, help="Courant number in (0, 1] [0.2]")
+    m.add_argument("--linear-solver", help="cg-amg | cg-ilu | direct")
+    m.add_argument("--tolerance", type=float, help="relative residual of the linear solves")
+    m.add_argument("--checkpoint-every", type=int, help="write a checkpoint every K steps")
+    m.add_argument("--max-steps", type=int, help="stop after this many steps (smoke tests)")
+    m.add_argument("--resume", action="store_true", help="continue from the run's checkpoint")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("arrangement", help="make a particle arrangement")
+    p.add_argument("kind", choices=("relaxed",))
+    p.add_argument("--particles", type=int, default=2500)
+    p.add_argument("--Lx", type=float, default=1.0)
+    p.add_argument("--Ly", type=float, default=1.0)
+    p.add_argument("--force", action="store_true", help="remake even if cached")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_arrangement)
+
+    p = sub.add_parser("reference", help="make the grid-converged reference of hot_blob")
+    p.add_argument("kind", choices=("converged",))
+    p.add_argument("--levels", default="200,400,800", help="three grids, e.g. 200,400,800")
+    p.add_argument("--out", default="runs/hot_blob-converged.nc")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_reference)
+
+    p = sub.add_parser("study", help="run a study")
+    p.add_argument("study", choices=("arrangement", "convergence", "pareto", "stability"))
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--scheduler", help="dask.distributed scheduler address (default: local pool)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_study)
+
+    p = sub.add_parser("compare", help="regenerate reports/ (the main job)")
+    p.add_argument("--quick", action="store_true", help="reduced version, a few minutes")
+    p.add_argument("--full", action="store_true", help="the full study sets")
+    p.add_argument("--scheduler", help="dask.distributed scheduler address")
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("bench", help="benchmarks into reports/bench/")
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--out", default="reports/bench")
+    p.set_defaults(func=cmd_bench)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except _input_errors() as exc:
+        print(f"mpsbench: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except _blowup_error() as exc:
+        print(f"mpsbench: run stopped: {exc}", file=sys.stderr)
+        return EXIT_BLOWUP
+    except KeyboardInterrupt:
+        print("mpsbench: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
