@@ -182,16 +182,13 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_arrangement(args: argparse.Namespace) -> int:
-    try:
-        from mps.arrangements import make_relaxed_arrangement
-    except ImportError:
-        raise InputError(
-            "arrangement relaxed: not available in this build yet (issue 5, Benard run)"
-        ) from None
-    from mps.scene import load_scene
+    from mps.relaxed import benard_box, make_relaxed_arrangement
 
-    box = load_scene("benard", [f"domain.Lx={args.Lx}", f"domain.Ly={args.Ly}"])
-    path = make_relaxed_arrangement(box, args.particles, force=args.force, progress=not args.quiet)
+    box = benard_box(args.Lx, args.Ly)
+    out = Path(args.out) if args.out else None
+    path = make_relaxed_arrangement(
+        box, args.particles, force=args.force, progress=not args.quiet, out=out
+    )
     print(path)
     return 0
 
@@ -313,6 +310,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--Lx", type=float, default=1.0)
     p.add_argument("--Ly", type=float, default=1.0)
     p.add_argument("--force", action="store_true", help="remake even if cached")
+    p.add_argument("--out", help="file to write (default: the cache, runs/arrangements/)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_arrangement)
 

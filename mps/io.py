@@ -195,6 +195,7 @@ def _atomic_replace(path: Path, write_temp) -> None:
     os.close(fd)
     try:
         write_temp(Path(tmp))
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600; a run file is for everyone to read
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

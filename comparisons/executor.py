@@ -1,0 +1,345 @@
+"""Run independent solver runs in parallel, skipping what the store already holds.
+
+`run_specs` runs every missing spec, each in its own process: a local
+``ProcessPoolExecutor`` (spawn context, one worker per core by default) or,
+with ``scheduler``, a dask.distributed cluster (an address, or ``"local"`` for
+a LocalCluster started here). Each finished run is written atomically by its
+worker, so a study that is killed keeps everything that finished and a rerun
+does only what is missing. A solver exception is recorded next to the
+would-be run file (``<file>.failed.json``) and returned, never raised, so a
+stability study can classify it.
+
+Solvers are looked up in `SOLVERS` (name -> function(scene, options, path) ->
+Dataset); `register_solver` adds one (tests register a cheap fake).
+"""
+
+from __future__ import annotations
+
+import importlib
+import multiprocessing
+import os
+import sys
+import time
+import traceback
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any
+
+import xarray as xr
+from tqdm import tqdm
+
+from comparisons.store import (
+    FAILURE_SUFFIX,
+    RunSpec,
+    RunSpecError,
+    RunStore,
+    failure_path,
+    run_key,
+    write_failure_record,
+)
+from mps.io import write_run
+from mps.scene import Scene
+
+SolverFunction = Callable[[Scene, dict[str, Any], Path], xr.Dataset]
+LAST_GOOD_SUFFIX = ".lastgood.nc"
+
+
+class ExecutorError(ValueError):
+    """Bad executor input (unknown solver, scheduler or worker count)."""
+
+
+# --------------------------------------------------------------------------- solvers
+
+
+def _solve_mps(scene: Scene, options: dict[str, Any], path: Path) -> xr.Dataset:
+    from mps.options import MPSOptions
+    from mps.run import checkpoint_path, run_mps
+
+    # run_mps writes `path` itself (the executor then rewrites it with the run
+    # key), keeps its last good state beside it on a blow-up, and resumes from
+    # its checkpoint there if a killed study left one (the path holds the key,
+    # so the checkpoint is for this very run).
+    return run_mps(
+        scene,
+        MPSOptions.from_dict(options),
+        out=path,
+        progress=False,
+        resume=checkpoint_path(path).exists(),
+    )
+
+
+def _grid_of(scene: Scene, options: dict[str, Any]) -> tuple[int, int]:
+    from reference.grid import parse_grid
+
+    if "grid" not in options:
+        raise RunSpecError(
+            "options.grid: required for a grid solver, e.g. {'grid': 200} or {'grid': [200, 200]}"
+        )
+    grid = options.pop("grid")
+    if isinstance(grid, (list, tuple)):
+        if len(grid) != 2:
+            raise RunSpecError(f"options.grid = {grid!r}: give N or [nx, ny]")
+        return parse_grid(f"{int(grid[0])}x{int(grid[1])}", scene)
+    return parse_grid(grid, scene)
+
+
+def _grid_solver(module_name: str, function: str) -> SolverFunction:
+    def solve(scene: Scene, options: dict[str, Any], path: Path) -> xr.Dataset:
+        options = dict(options)
+        grid = _grid_of(scene, options)
+        run = getattr(importlib.import_module(module_name), function)
+        if options:
+            return run(scene, grid, progress=False, options=options)
+        return run(scene, grid, progress=False)
+
+    solve.__name__ = solve.__qualname__ = f"_solve_{function}"
+    return solve
+
+
+def _solve_projection(scene: Scene, options: dict[str, Any], path: Path) -> xr.Dataset:
+    return _grid_solver("reference.projection", "run_projection")(scene, options, path)
+
+
+def _solve_fipy(scene: Scene, options: dict[str, Any], path: Path) -> xr.Dataset:
+    return _grid_solver("reference.fipy_solver", "run_fipy")(scene, options, path)
+
+
+def _solve_pypde(scene: Scene, options: dict[str, Any], path: Path) -> xr.Dataset:
+    return _grid_solver("reference.pypde_solver", "run_pypde")(scene, options, path)
+
+
+# A registry of solver functions. Each must be a module-level function so that
+# it can be sent to a worker process by reference.
+SOLVERS: dict[str, SolverFunction] = {
+    "mps": _solve_mps,
+    "projection": _solve_projection,
+    "fipy": _solve_fipy,
+    "pypde": _solve_pypde,
+}
+
+
+def register_solver(name: str, function: SolverFunction) -> None:
+    """Add (or replace) a solver: function(scene, options, path) -> run Dataset."""
+    if not isinstance(name, str) or not name:
+        raise ExecutorError(f"solver name = {name!r}: must be a non-empty string")
+    if not callable(function):
+        raise ExecutorError(f"solver {name}: {function!r} is not callable")
+    SOLVERS[name] = function
+
+
+def _solver_function(name: str) -> SolverFunction:
+    try:
+        return SOLVERS[name]
+    except KeyError:
+        raise ExecutorError(
+            f"solver = {name!r}: not a registered solver; registered: {', '.join(SOLVERS)}"
+        ) from None
+
+
+# --------------------------------------------------------------------------- one run
+
+
+def execute_spec(
+    spec: RunSpec,
+    path: str | Path,
+    *,
+    store_key: str | None = None,
+    solver: SolverFunction | None = None,
+) -> Path:
+    """Run one spec and write its file atomically to `path`; returns the path written.
+
+    On a solver exception, writes ``<path>.failed.json`` (error text, traceback,
+    wall time, and the last good state if the solver left one beside `path`) and returns that
+    path instead. `store_key` is the key stamped into the file (default: the
+    store key of `spec`); `solver` overrides the registry lookup.
+    """
+    path = Path(path)
+    key = store_key if store_key is not None else run_key(spec)
+    function = solver if solver is not None else _solver_function(spec.solver)
+    started = time.perf_counter()
+    try:
+        ds = function(spec.scene_object(), dict(spec.options), path)
+        if not isinstance(ds, xr.Dataset):
+            raise TypeError(f"solver {spec.solver} returned {type(ds).__name__}, not a Dataset")
+        ds = ds.assign_attrs(
+            run_key=key,
+            run_label=spec.label,
+            run_wall_time=time.perf_counter() - started,
+        )
+        write_run(ds, path)
+    except Exception as exc:  # recorded for the study to classify, not raised
+        extra: dict[str, Any] = {"traceback": traceback.format_exc(limit=20)}
+        last_good = path.with_suffix(LAST_GOOD_SUFFIX)  # as mps.run.lastgood_path
+        if last_good.exists():
+            extra["last_good_state"] = str(last_good)
+        for name in ("step", "time", "reason"):  # e.g. a safety stop's details
+            if hasattr(exc, name):
+                extra[name] = getattr(exc, name)
+        return write_failure_record(
+            path,
+            key,
+            spec,
+            f"{type(exc).__name__}: {exc}",
+            kind="exception",
+            wall_time=time.perf_counter() - started,
+            **{k: v for k, v in extra.items() if _plain(v)},
+        )
+    failure_path(path).unlink(missing_ok=True)
+    return path
+
+
+def _plain(value: Any) -> bool:
+    return isinstance(value, (str, int, float, bool, type(None)))
+
+
+# --------------------------------------------------------------------------- many runs
+
+
+def _check_workers(workers: int | None) -> int:
+    if workers is None:
+        return os.cpu_count() or 1
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ExecutorError(f"workers = {workers!r}: must be an integer >= 1")
+    return workers
+
+
+Job = tuple[str, RunSpec, Path, SolverFunction]
+
+
+def _run_local(jobs: list[Job], workers: int) -> Iterator[tuple[str, Path | BaseException]]:
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=context) as pool:
+        futures = {
+            pool.submit(execute_spec, spec, path, store_key=key, solver=fn): key
+            for key, spec, path, fn in jobs
+        }
+        for future in as_completed(futures):
+            try:
+                yield futures[future], future.result()
+            except Exception as exc:  # the worker process died or could not start
+                yield futures[future], exc
+
+
+def _run_dask(
+    jobs: list[Job], scheduler: str, workers: int
+) -> Iterator[tuple[str, Path | BaseException]]:
+    try:
+        from dask.distributed import Client, LocalCluster
+        from dask.distributed import as_completed as dask_completed
+    except ImportError:
+        raise ExecutorError(
+            f"scheduler = {scheduler!r}: needs dask.distributed "
+            "(pip install 'mpsbench[distributed]')"
+        ) from None
+    cluster = None
+    try:
+        if scheduler == "local":
+            cluster = LocalCluster(
+                n_workers=min(workers, len(jobs)),
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=":0",  # any free port: never clash with a running cluster
+            )
+            client = Client(cluster)
+        else:
+            try:
+                client = Client(scheduler, timeout="20s")
+            except OSError as exc:
+                raise ExecutorError(
+                    f"scheduler = {scheduler!r}: cannot connect to a Dask scheduler ({exc})"
+                ) from None
+        try:
+            futures = {
+                client.submit(execute_spec, spec, path, store_key=key, solver=fn, pure=False): key
+                for key, spec, path, fn in jobs
+            }
+            for future in dask_completed(list(futures)):
+                try:
+                    yield futures[future], future.result()
+                except Exception as exc:  # e.g. KilledWorker
+                    yield futures[future], exc
+        finally:
+            client.close()
+    finally:
+        if cluster is not None:
+            cluster.close()
+
+
+def run_specs(
+    specs: Iterable[RunSpec],
+    *,
+    store: RunStore,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+    retry_failed: bool = False,
+) -> list[Path]:
+    """Run what is missing from `store`; returns, per spec in order, the file that holds it.
+
+    That is the run file for a run that is stored or finished, or its
+    ``.failed.json`` record for one that failed. Runs with a matching run file
+    are skipped; so are runs whose solver raised before (same key), unless
+    `retry_failed`. Runs lost with their worker process are retried next time.
+    """
+    specs = list(specs)
+    for spec in specs:
+        if not isinstance(spec, RunSpec):
+            raise ExecutorError(f"specs: {spec!r} is not a RunSpec")
+        _solver_function(spec.solver)
+    workers = _check_workers(workers)
+    if scheduler is not None and not (isinstance(scheduler, str) and scheduler):
+        raise ExecutorError(f"scheduler = {scheduler!r}: give an address or 'local'")
+    keys = [store.key(spec) for spec in specs]
+    done: dict[str, Path] = {}
+    jobs: dict[str, Job] = {}
+    for key, spec in zip(keys, specs):
+        if key in done or key in jobs:
+            continue  # the same run asked for twice: run it once
+        path = store.path_for(spec)
+        failure = store.failure(spec)
+        if store.has(spec):
+            done[key] = path
+        elif failure is not None and failure["kind"] == "exception" and not retry_failed:
+            done[key] = store.failure_path_for(spec)
+        else:
+            jobs[key] = (key, spec, path, _solver_function(spec.solver))
+    total = len(done) + len(jobs)
+    with tqdm(
+        total=total,
+        initial=len(done),
+        desc="runs",
+        unit="run",
+        disable=not progress,
+        file=sys.stderr,
+    ) as bar:
+        if jobs:
+            job_list = list(jobs.values())
+            results = (
+                _run_local(job_list, workers)
+                if scheduler is None
+                else _run_dask(job_list, scheduler, workers)
+            )
+            for key, outcome in results:
+                _, spec, path, _ = jobs[key]
+                if isinstance(outcome, BaseException):
+                    outcome = write_failure_record(
+                        path,
+                        key,
+                        spec,
+                        f"{type(outcome).__name__}: {outcome}",
+                        kind="worker-died",
+                    )
+                done[key] = outcome
+                bar.update(1)
+    return [done[key] for key in keys]
+
+
+def is_failure(path: str | Path) -> bool:
+    """True if a path returned by `run_specs` is a failure record, not a run file."""
+    return str(path).endswith(FAILURE_SUFFIX)
+
+
+def outcomes(paths: Iterable[str | Path]) -> dict[Path, bool]:
+    """For each path returned by `run_specs`: True for a run file, False for a failure record."""
+    return {Path(p): not is_failure(p) for p in paths}

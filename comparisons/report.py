@@ -1,0 +1,144 @@
+"""`make compare`: regenerate reports/README.md from stored or fresh runs.
+
+The report leads with the answers (does MPS match the references, does the
+arrangement matter and by how much, at what cost), then figures and tables,
+and ends with provenance. Every number in it is computed here, from run files.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+from comparisons.store import RunStore
+from comparisons.studies.arrangement import FIGURE_TIMES, StudyResult, _write_csv
+from comparisons.studies.arrangement import run_study as run_arrangement_study
+from mps.io import atomic_write_text
+from mps.provenance import code_version, library_versions, machine
+
+REPORT_DIR = Path(__file__).resolve().parent.parent / "reports"
+OPTIONAL_STUDIES = ("heavy_layer", "convergence", "pareto", "stability")
+
+
+def interpolation_section(quick: bool, out_dir: Path) -> StudyResult:
+    from comparisons.interpolate import interpolation_error_table
+
+    counts = (625, 2500, 10000) if quick else (625, 2500, 10000, 40000)
+    rows = interpolation_error_table(counts=counts)
+    path = out_dir / "interpolation_floor.csv"
+    _write_csv(path, rows)
+    methods = sorted({r["method"] for r in rows})
+    lines = [
+        "## The interpolation floor",
+        "",
+        "Each interpolator's own error: the analytic field sampled at particles, interpolated "
+        "onto a 200 x 200 grid, compared with the exact field there. No mismatch in this "
+        "report is claimed below the floor of the tool that measured it.",
+        "",
+        "| field | arrangement | N | " + " | ".join(f"{m} RMS" for m in methods) + " |",
+        "|---|---|---|" + "---|" * len(methods),
+    ]
+    keyed = {(r["field"], r["arrangement"], r["n_particles"], r["method"]): r for r in rows}
+    for f in sorted({r["field"] for r in rows}):
+        for a in sorted({r["arrangement"] for r in rows}):
+            for n in counts:
+                cells = [f"{keyed[(f, a, n, m)]['rms_error']:.2e}" for m in methods]
+                lines.append(f"| {f} | {a} | {n} | " + " | ".join(cells) + " |")
+    lines += ["", "Table: `interpolation_floor.csv`.", ""]
+    return StudyResult("interpolation", "\n".join(lines), tables=[path])
+
+
+def answers(arrangement: StudyResult) -> str:
+    n = arrangement.numbers
+    mm = n["mismatch"]
+    labels = sorted({k[0] for k in mm})
+    lines = ["## Answers", ""]
+    ref = "converged" if any(k[1] == "converged" for k in mm) else None
+    ref = ref or (sorted({k[1] for k in mm})[0] if mm else None)
+    if ref is None or len(labels) < 2:
+        lines.append("- The arrangement study did not complete; see the failed runs below.")
+        return "\n".join(lines) + "\n"
+    a_label = next(label for label in labels if label.startswith("(a)"))
+    b_label = next(label for label in labels if label.startswith("(b)"))
+    t = FIGURE_TIMES[-1]
+    a, b = mm[(a_label, ref, t)], mm[(b_label, ref, t)]
+    closer = a_label if a < b else b_label
+    lines.append(
+        f"- **Does MPS match the references?** At t = {t:g}, with "
+        f"{n['plan'].particles} particles, the RMS difference of T from the {ref} reference "
+        f"is {a:.2e} for {a_label} and {b:.2e} for {b_label} (interpolation floor "
+        f"{n['floor']:.1e}); the Eulerian references agree among themselves far more "
+        "closely (tables below)."
+    )
+    lines.append(
+        f"- **Does the arrangement matter?** {closer} is closer to the {ref} reference, by a "
+        f"factor {max(a, b) / min(a, b):.2f} at t = {t:g}. The seed found (a) closer than (b). "
+        f"Note: {n['a_note']}."
+    )
+    walls = n["wall_times"]
+    cost = ", ".join(f"{k} {v:.1f} s" for k, v in walls.items() if not math.isnan(v))
+    lines.append(f"- **At what cost?** Wall time of each run (this machine): {cost}.")
+    return "\n".join(lines) + "\n"
+
+
+def provenance_section(elapsed: float, quick: bool, full: bool) -> str:
+    versions = ", ".join(f"{k} {v}" for k, v in library_versions().items())
+    mode = "QUICK=1" if quick else ("FULL=1" if full else "default")
+    return "\n".join(
+        [
+            "## Provenance",
+            "",
+            f"- Code version: `{code_version()}`",
+            f"- Libraries: {versions}",
+            f"- Machine: {machine()}",
+            f"- `make compare` ({mode}) took {elapsed:.0f} s for the studies (runs reused from "
+            "`runs/` where scene, options and solver code were unchanged).",
+            "",
+        ]
+    )
+
+
+def make_report(
+    *,
+    quick: bool = False,
+    full: bool = False,
+    scheduler: str | None = None,
+    out_dir: Path = REPORT_DIR,
+    progress: bool = True,
+) -> Path:
+    started = time.perf_counter()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    store = RunStore()
+    arrangement = run_arrangement_study(
+        quick=quick, scheduler=scheduler, progress=progress, out_dir=out_dir, store=store
+    )
+    sections: list[StudyResult] = [arrangement]
+    for name in OPTIONAL_STUDIES:
+        try:
+            module = importlib.import_module(f"comparisons.studies.{name}")
+        except ImportError:
+            continue
+        kwargs: dict[str, Any] = dict(quick=not full, scheduler=scheduler, progress=progress)
+        sections.append(module.run_study(out_dir=out_dir, store=store, **kwargs))
+    sections.append(interpolation_section(quick, out_dir))
+    elapsed = time.perf_counter() - started
+    text = "\n".join(
+        [
+            "# mpsbench report",
+            "",
+            "MPS (Koshizuka & Oka 1996) against three Eulerian references on the seed's problems "
+            "(Ichikawa, Labrosse & Kurita). All numbers are nondimensional (length L, time "
+            "L^2/kappa) and were computed by the run that wrote this file. Regenerate with "
+            f"`make compare{' QUICK=1' if quick else ''}`.",
+            "",
+            answers(arrangement),
+            *[s.markdown for s in sections],
+            provenance_section(elapsed, quick, full),
+        ]
+    )
+    path = out_dir / "README.md"
+    atomic_write_text(path, text)
+    return path

@@ -1,0 +1,405 @@
+"""The arrangement study: seed problem 3.1 (Fig. 1 and Fig. 2) answered in numbers.
+
+`hot_blob` with MPS from arrangement (a) (relaxed; the jittered lattice stands
+in while the relaxed arrangement is unavailable, and the report says so) and
+(b) (square lattice), against the three references on one grid and against the
+grid-converged reference. Every number comes from stored run files.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+from comparisons import metrics
+from comparisons.executor import outcomes, run_specs
+from comparisons.interpolate import time_index
+from comparisons.store import RunSpec, RunStore
+from mps.io import KIND_FLUID, read_run
+from mps.scene import Scene, load_scene
+
+FIGURE_TIMES = (0.0025, 0.005)
+METHOD = "shepard-mps"  # the interpolation every mismatch of this study uses
+REFERENCE_SOLVERS = ("projection", "fipy", "pypde")
+
+
+@dataclass
+class StudyResult:
+    """What a study hands to the report: markdown, figures, tables and headline numbers."""
+
+    name: str
+    markdown: str
+    figures: list[Path] = field(default_factory=list)
+    tables: list[Path] = field(default_factory=list)
+    numbers: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ArrangementPlan:
+    particles: int
+    grid: int
+    converged_levels: tuple[int, int, int]
+    output_step: float = 0.0005
+
+
+def plan(quick: bool) -> ArrangementPlan:
+    if quick:
+        return ArrangementPlan(particles=2500, grid=100, converged_levels=(50, 100, 200))
+    return ArrangementPlan(particles=2500, grid=200, converged_levels=(200, 400, 800))
+
+
+def study_scene(step: float) -> Scene:
+    """hot_blob with snapshots every `step`, so mismatch can be followed over time."""
+    scene = load_scene("hot_blob")
+    n = round(scene.end_time / step)
+    outputs = tuple(float(round(k * step, 12)) for k in range(n + 1))
+    return scene.replace(output_times=outputs)
+
+
+def arrangement_a() -> tuple[str, str]:
+    """The name used for the seed's arrangement (a), and a note for the report."""
+    from mps.relaxed import relaxed_available
+
+    if relaxed_available(2500):
+        return "relaxed", "arrangement (a) is the relaxed Benard arrangement"
+    return (
+        "jitter",
+        "arrangement (a) is stood in for by a jittered lattice (0.1 l0, seed 0): the relaxed "
+        "Benard arrangement is not available in this build",
+    )
+
+
+def mps_spec(scene: Scene, particles: int, arrangement: str, label: str) -> RunSpec:
+    from mps.options import MPSOptions
+
+    options = MPSOptions.from_dict({"particles": particles, "arrangement": arrangement})
+    return RunSpec("mps", scene, options.to_dict(), label=label)
+
+
+def converged_reference(levels: tuple[int, int, int], root: Path, progress: bool) -> Path | None:
+    """The grid-converged hot_blob reference, made once per levels and solver code."""
+    try:
+        from reference.converged import make_converged_reference
+    except ImportError:
+        return None
+    from mps.provenance import solver_code_hash
+
+    path = (
+        root / "converged" / f"hot_blob-{'-'.join(map(str, levels))}-"
+        f"{solver_code_hash('projection')}.nc"
+    )
+    if not path.exists():
+        make_converged_reference(path, levels=levels, progress=progress)
+    return path
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def _particles_at(ds: xr.Dataset, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    k = time_index(ds["time"].values, t)
+    fluid = ds["kind"].values == KIND_FLUID
+    return ds["x"].values[k, fluid], ds["y"].values[k, fluid], ds["T"].values[k, fluid]
+
+
+def figure_arrangements(runs: dict[str, xr.Dataset], out: Path, command: str) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4.6), constrained_layout=True)
+    for ax, (label, ds) in zip(axes, runs.items()):
+        x, y, T = _particles_at(ds, 0.0)
+        hot = T >= 0.5
+        ax.scatter(x[~hot], y[~hot], s=2.0, c="white", edgecolors="0.3", linewidths=0.3)
+        ax.scatter(x[hot], y[hot], s=2.0, c="0.45", edgecolors="0.2", linewidths=0.3)
+        ax.set_title(f"{label}: {hot.sum()} of {x.size} particles with T >= 0.5 (grey)")
+        ax.set_aspect("equal")
+        ax.set_xlim(0, 1)
+        ax.set_ylim(0, 1)
+        ax.set_xlabel("x (nondimensional)")
+        ax.set_ylabel("y (nondimensional)")
+    fig.suptitle(f"Fig. 1: initial particle arrangements. Regenerate: {command}", fontsize=8)
+    fig.savefig(out, dpi=130)
+    plt.close(fig)
+    return out
+
+
+def figure_temperature(
+    mps_runs: dict[str, xr.Dataset], grid_runs: dict[str, xr.Dataset], out: Path, command: str
+) -> Path:
+    import matplotlib.pyplot as plt
+
+    columns = list(mps_runs) + list(grid_runs)
+    fig, axes = plt.subplots(
+        len(FIGURE_TIMES),
+        len(columns),
+        figsize=(2.6 * len(columns) + 1.0, 2.6 * len(FIGURE_TIMES) + 0.6),
+        constrained_layout=True,
+        squeeze=False,
+    )
+    image = None
+    for row, t in enumerate(FIGURE_TIMES):
+        for col, label in enumerate(columns):
+            ax = axes[row, col]
+            if label in mps_runs:
+                x, y, T = _particles_at(mps_runs[label], t)
+                image = ax.scatter(x, y, c=T, s=3.0, cmap="inferno", vmin=0.0, vmax=1.0)
+            else:
+                ds = grid_runs[label]
+                k = time_index(ds["time"].values, t)
+                image = ax.pcolormesh(
+                    ds["x"].values,
+                    ds["y"].values,
+                    ds["T"].values[k],
+                    cmap="inferno",
+                    vmin=0.0,
+                    vmax=1.0,
+                    shading="nearest",
+                )
+            ax.set_aspect("equal")
+            ax.set_xlim(0, 1)
+            ax.set_ylim(0, 1)
+            ax.set_title(f"{label}, t = {t:g}", fontsize=9)
+            ax.tick_params(labelsize=7)
+            if row == len(FIGURE_TIMES) - 1:
+                ax.set_xlabel("x (nondimensional)", fontsize=8)
+            if col == 0:
+                ax.set_ylabel("y (nondimensional)", fontsize=8)
+    cbar = fig.colorbar(image, ax=axes, shrink=0.8)
+    cbar.set_label("T (nondimensional)")
+    fig.suptitle(f"Fig. 2: temperature. Regenerate: {command}", fontsize=8)
+    fig.savefig(out, dpi=130)
+    plt.close(fig)
+    return out
+
+
+def figure_mismatch(series: dict[str, xr.Dataset], floor: float, out: Path, command: str) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2), constrained_layout=True)
+    for label, ds in series.items():
+        style = "-" if label.startswith("(a)") else "--"
+        ax.plot(ds["time"].values, ds["rms_T"].values, style, marker="o", ms=3, label=label)
+    ax.axhline(floor, color="0.5", lw=1, ls=":", label=f"interpolation floor ({METHOD})")
+    ax.set_yscale("log")
+    ax.set_xlabel("t (nondimensional)")
+    ax.set_ylabel("RMS difference of T (nondimensional)")
+    ax.legend(fontsize=7)
+    ax.set_title(f"MPS against the references over time. Regenerate: {command}", fontsize=8)
+    fig.savefig(out, dpi=130)
+    plt.close(fig)
+    return out
+
+
+# --------------------------------------------------------------------------- numbers
+
+
+def _grid_fields(ds: xr.Dataset, t: float) -> dict[str, Any]:
+    k = time_index(ds["time"].values, t)
+    T = ds["T"].values[k]
+    x, y = ds["x"].values, ds["y"].values
+    return {
+        "centroid_height": metrics.hot_centroid_height(x, y, T),
+        "plume_top": metrics.plume_top(x, y, T),
+        **metrics.energy_metrics_from_fields(ds, t),
+    }
+
+
+def _particle_fields(ds: xr.Dataset, t: float) -> dict[str, Any]:
+    x, y, T = _particles_at(ds, t)
+    return {
+        "centroid_height": metrics.hot_centroid_height(x, y, T),
+        "plume_top": metrics.plume_top(x, y, T),
+        **metrics.energy_metrics_from_fields(ds, t),
+    }
+
+
+def run_study(
+    *,
+    quick: bool = False,
+    scheduler: str | None = None,
+    progress: bool = True,
+    out_dir: Path = Path("reports"),
+    store: RunStore | None = None,
+) -> StudyResult:
+    p = plan(quick)
+    store = store or RunStore()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    command = "make compare" + (" QUICK=1" if quick else "")
+    scene = study_scene(p.output_step)
+    a_name, a_note = arrangement_a()
+    labels = {"(a)": f"(a) {a_name}", "(b)": "(b) lattice"}
+    specs = {
+        labels["(a)"]: mps_spec(scene, p.particles, a_name, labels["(a)"]),
+        labels["(b)"]: mps_spec(scene, p.particles, "lattice", labels["(b)"]),
+    }
+    for solver in REFERENCE_SOLVERS:
+        specs[f"{solver} {p.grid}"] = RunSpec(solver, scene, {"grid": p.grid}, label=solver)
+    paths = dict(
+        zip(
+            specs,
+            run_specs(list(specs.values()), store=store, scheduler=scheduler, progress=progress),
+        )
+    )
+    ok = outcomes(paths.values())
+    failed = {label: path for label, path in paths.items() if not ok[path]}
+    runs = {label: read_run(path) for label, path in paths.items() if ok[path]}
+    mps_runs = {k: v for k, v in runs.items() if v.attrs["layout"] == "particles"}
+    grid_runs = {k: v for k, v in runs.items() if v.attrs["layout"] == "grid"}
+    converged_path = converged_reference(p.converged_levels, store.root, progress)
+    converged = read_run(converged_path) if converged_path else None
+    references = dict(grid_runs)
+    if converged is not None:
+        references["converged"] = converged
+
+    figures = []
+    if len(mps_runs) == 2:
+        figures.append(figure_arrangements(mps_runs, out_dir / "fig1_arrangements.png", command))
+    figures.append(
+        figure_temperature(mps_runs, grid_runs, out_dir / "fig2_temperature.png", command)
+    )
+
+    # Mismatch of each MPS run against each reference over time, on the study grid.
+    series: dict[str, xr.Dataset] = {}
+    rows: list[dict[str, Any]] = []
+    for m_label, m_ds in mps_runs.items():
+        for r_label, r_ds in references.items():
+            mm = metrics.mismatch_over_time(m_ds, r_ds, METHOD, grid_n=p.grid)
+            series[f"{m_label.split()[0]} vs {r_label}"] = mm
+            for t in mm["time"].values:
+                rows.append(
+                    {
+                        "run": m_label,
+                        "reference": r_label,
+                        "time": float(t),
+                        "rms_T": float(mm["rms_T"].sel(time=t)),
+                        "max_T": float(mm["max_T"].sel(time=t)),
+                        "rms_speed": float(mm["rms_speed"].sel(time=t))
+                        if "rms_speed" in mm
+                        else "",
+                    }
+                )
+    floor = float(next(iter(series.values())).attrs["interpolation_floor_rms"]) if series else 0.0
+    if series:
+        figures.append(
+            figure_mismatch(series, floor, out_dir / "fig_mismatch_over_time.png", command)
+        )
+    mismatch_csv = out_dir / "arrangement_mismatch.csv"
+    _write_csv(mismatch_csv, rows)
+
+    metric_rows = []
+    for label, ds in runs.items():
+        for t in FIGURE_TIMES:
+            values = (_particle_fields if label in mps_runs else _grid_fields)(ds, t)
+            values.update(
+                run=label, time=t, wall_time=float(ds.attrs.get("run_wall_time", math.nan))
+            )
+            metric_rows.append(values)
+    if converged is not None:
+        for t in FIGURE_TIMES:
+            values = _grid_fields(converged, t)
+            values.update(run="converged", time=t, wall_time=math.nan)
+            metric_rows.append(values)
+    metrics_csv = out_dir / "arrangement_metrics.csv"
+    _write_csv(metrics_csv, metric_rows)
+
+    numbers = _headline(rows, labels, floor)
+    numbers.update(
+        a_note=a_note,
+        failed={k: str(v) for k, v in failed.items()},
+        floor=floor,
+        plan=p,
+        metric_rows=metric_rows,
+        wall_times={
+            label: float(ds.attrs.get("run_wall_time", math.nan)) for label, ds in runs.items()
+        },
+    )
+    markdown = _markdown(numbers, labels, metric_rows, command)
+    return StudyResult("arrangement", markdown, figures, [mismatch_csv, metrics_csv], numbers)
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    from mps.io import atomic_write_text
+
+    if not rows:
+        atomic_write_text(path, "")
+        return
+    import io
+
+    buffer = io.StringIO()
+    fieldnames = list(dict.fromkeys(k for row in rows for k in row))
+    writer = csv.DictWriter(buffer, fieldnames=fieldnames)
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: _fmt(v) for k, v in row.items()})
+    atomic_write_text(path, buffer.getvalue())
+
+
+def _fmt(value: Any) -> Any:
+    return f"{value:.6g}" if isinstance(value, float) else value
+
+
+def _headline(rows: list[dict[str, Any]], labels: dict[str, str], floor: float) -> dict:
+    """RMS mismatch of (a) and (b) at each figure time against each reference."""
+    out: dict[str, Any] = {"mismatch": {}}
+    for row in rows:
+        if any(abs(row["time"] - t) < 1e-12 for t in FIGURE_TIMES):
+            out["mismatch"][(row["run"], row["reference"], row["time"])] = row["rms_T"]
+    return out
+
+
+def _markdown(numbers: dict, labels: dict[str, str], metric_rows: list[dict], command: str) -> str:
+    mm = numbers["mismatch"]
+    refs = sorted({k[1] for k in mm})
+    lines = [
+        "## Seed problem 3.1: does the initial arrangement matter?",
+        "",
+        f"Note: {numbers['a_note']}.",
+        "",
+        f"RMS difference of T between MPS ({numbers['plan'].particles} particles) and each "
+        f"reference, interpolated ({METHOD}) onto a {numbers['plan'].grid} x "
+        f"{numbers['plan'].grid} grid. The interpolation floor (the interpolator's own RMS "
+        f"error on the initial field at this particle count) is {numbers['floor']:.2e}; a "
+        "mismatch near it is not resolved.",
+        "",
+        "| reference | t | " + " | ".join(labels.values()) + " | (a) / (b) |",
+        "|---|---|" + "---|" * (len(labels) + 1),
+    ]
+    for ref in refs:
+        for t in FIGURE_TIMES:
+            a = mm.get((labels["(a)"], ref, t), math.nan)
+            b = mm.get((labels["(b)"], ref, t), math.nan)
+            lines.append(f"| {ref} | {t:g} | {a:.3e} | {b:.3e} | {a / b:.2f} |")
+    if numbers["failed"]:
+        lines += ["", "Runs that failed (their records are in runs/):", ""]
+        lines += [f"- {k}: `{v}`" for k, v in numbers["failed"].items()]
+    lines += [
+        "",
+        "![Fig. 1](fig1_arrangements.png)",
+        "",
+        "![Fig. 2](fig2_temperature.png)",
+        "",
+        "![Mismatch over time](fig_mismatch_over_time.png)",
+        "",
+        "Metrics at the seed's two times (hot region T >= 0.5; wall time of each run in s):",
+        "",
+        "| run | t | centroid height | plume top | kinetic energy | vrms | max speed | wall s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in metric_rows:
+        lines.append(
+            f"| {r['run']} | {r['time']:g} | {r['centroid_height']:.4f} | {r['plume_top']:.4f} "
+            f"| {r['kinetic_energy']:.4g} | {r['vrms']:.4g} | {r['max_speed']:.4g} "
+            f"| {r['wall_time']:.1f} |"
+        )
+    lines += [
+        "",
+        f"Tables: `arrangement_mismatch.csv`, `arrangement_metrics.csv`. Regenerate: `{command}`.",
+        "",
+    ]
+    return "\n".join(lines)

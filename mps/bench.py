@@ -1,0 +1,216 @@
+"""Benchmark of the MPS core on hot_blob (a benchmark, not a test): `make bench`.
+
+For each particle count: wall time per phase per step, steps per second, the
+time of one product with the step's own pressure matrix and the step time as
+a multiple of it; Numba compile time cold (empty cache, in a subprocess) and
+cached; the full hot_blob run at N = 2500. Results go to mps.md and mps.csv.
+Timings are wall times on whatever else the machine is running; the load
+average at the start and end is recorded beside them.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mps.options import MPSOptions
+from mps.scene import load_scene
+
+PHASES = (
+    "neighbours",
+    "assembly",
+    "viscosity_solve",
+    "implicit_setup",
+    "ppe_setup",
+    "ppe_solve",
+    "correction",
+    "diffusion_solve",
+)
+COMPILE_PROBE = """
+import time
+t0 = time.perf_counter()
+from mps.options import MPSOptions
+from mps.run import run_mps
+from mps.scene import load_scene
+run_mps(load_scene("hot_blob"), MPSOptions(particles=400, max_steps=2), progress=False)
+print(time.perf_counter() - t0)
+"""
+
+
+def _load() -> float:
+    try:
+        return os.getloadavg()[0]
+    except OSError:
+        return math.nan
+
+
+# Max speed of hot_blob over most of its run (measured 120-170 at N = 2500): the benchmark
+# steps use the Courant step at that speed, as a real run does, rather than the start-up step.
+TYPICAL_SPEED = 150.0
+
+
+def measure_steps(n: int, steps: int, warmup: int = 2) -> dict[str, float]:
+    """Per-step phase times of hot_blob at N = n, from rest after `warmup` steps.
+
+    dt = min(stable dt, C l0 / TYPICAL_SPEED). The AMG set-up of the warm-up steps is
+    not counted (hierarchies are reused for about 25 steps in a run; see ppe_setup in
+    the full-run line).
+    """
+    from mps.run import prepare
+
+    stepper = prepare(load_scene("hot_blob"), MPSOptions(particles=n))
+    state = stepper.initial_state()
+    typical_dt = stepper.options.courant * stepper.system.l0 / TYPICAL_SPEED
+    for _ in range(warmup):
+        state = stepper.step(state, min(stepper.stable_dt(state), typical_dt))
+    stepper.timer.seconds.clear()
+    stepper.timer.calls.clear()
+    iterations = []
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        state = stepper.step(state, min(stepper.stable_dt(state), typical_dt))
+        iterations.append(state.ppe_iterations)
+    step_time = (time.perf_counter() - t0) / steps
+    A = stepper.last_pressure_matrix
+    v = np.ones(A.shape[0])
+    reps = max(5, int(2e7 // max(A.nnz, 1)))
+    t1 = time.perf_counter()
+    for _ in range(reps):
+        A @ v
+    matvec = (time.perf_counter() - t1) / reps
+    row = {
+        "particles": n,
+        "total_particles": stepper.system.n_total,
+        "ppe_unknowns": A.shape[0],
+        "ppe_nonzeros": A.nnz,
+        "steps_measured": steps,
+        "step_s": step_time,
+        "steps_per_s": 1.0 / step_time,
+        "ppe_iterations_mean": float(np.mean(iterations)),
+        "matvec_s": matvec,
+        "step_in_matvecs": step_time / matvec,
+    }
+    for phase in PHASES:
+        row[f"{phase}_s"] = stepper.timer.seconds.get(phase, 0.0) / steps
+    row["other_s"] = step_time - sum(row[f"{p}_s"] for p in PHASES)
+    return row
+
+
+def compile_times() -> tuple[float, float]:
+    """(cold, cached) seconds for import + first two steps at N = 400, each in a subprocess."""
+    env = dict(os.environ)
+    with tempfile.TemporaryDirectory() as empty:
+        env["NUMBA_CACHE_DIR"] = empty
+        cold = float(
+            subprocess.run(
+                [sys.executable, "-c", COMPILE_PROBE],
+                env=env,
+                check=True,
+                capture_output=True,
+                text=True,
+            ).stdout.split()[-1]
+        )
+    env = dict(os.environ)
+    subprocess.run(
+        [sys.executable, "-c", COMPILE_PROBE], env=env, check=True, capture_output=True
+    )  # make sure the cache is filled
+    cached = float(
+        subprocess.run(
+            [sys.executable, "-c", COMPILE_PROBE],
+            env=env,
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout.split()[-1]
+    )
+    return cold, cached
+
+
+def full_run(n: int = 2500) -> dict[str, float]:
+    from mps.run import run_mps
+
+    scene = load_scene("hot_blob")
+    run_mps(scene, MPSOptions(particles=400, max_steps=2), progress=False)  # compiled
+    t0 = time.perf_counter()
+    ds = run_mps(scene, MPSOptions(particles=n), progress=False)
+    wall = time.perf_counter() - t0
+    return {
+        "wall_s": wall,
+        "steps": int(ds.attrs["steps"]),
+        "ppe_iterations_mean": float(np.nanmean(ds.ppe_iterations.values[1:])),
+    }
+
+
+def run_bench(out_dir: Path, quick: bool = False) -> Path:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    load_start = _load()
+    counts = [2500, 10000, 40000] + ([] if quick else [160000])
+    steps = {2500: 20, 10000: 10, 40000: 5, 160000: 3}
+    cold, cached = compile_times()
+    rows = [measure_steps(n, steps[n]) for n in counts]
+    run = full_run()
+    load_end = _load()
+    csv_path = out_dir / "mps.csv"
+    with csv_path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    by_n = {r["particles"]: r for r in rows}
+    top = counts[-1]
+    growth = math.log(by_n[top]["step_s"] / by_n[10000]["step_s"]) / math.log(top / 10000)
+    lines = [
+        "# MPS core benchmark: hot_blob",
+        "",
+        f"Load average (1 min) at start {load_start:.2f}, at end {load_end:.2f} on "
+        f"{os.cpu_count()} cores; wall times, so a loaded machine inflates them.",
+        "",
+        "| N | particles (all) | PPE nnz | step (s) | steps/s | PPE its | matvec (ms) | "
+        "step / matvec | " + " | ".join(p.replace("_", " ") for p in PHASES) + " | other |",
+        "|" + "---|" * (9 + len(PHASES)),
+    ]
+    for r in rows:
+        phases = " | ".join(f"{1e3 * r[f'{p}_s']:.1f}" for p in PHASES)
+        lines.append(
+            f"| {r['particles']} | {r['total_particles']} | {r['ppe_nonzeros']} | "
+            f"{r['step_s']:.4f} | {r['steps_per_s']:.2f} | {r['ppe_iterations_mean']:.1f} | "
+            f"{1e3 * r['matvec_s']:.3f} | {r['step_in_matvecs']:.0f} | {phases} | "
+            f"{1e3 * r['other_s']:.1f} |"
+        )
+    lines += [
+        "",
+        "Phase columns are milliseconds per step.",
+        "",
+        f"Numba compile (import + 2 steps at N = 400): cold {cold:.1f} s, cached {cached:.1f} s.",
+        "",
+        "## Targets",
+        "",
+        "| target | measured | met |",
+        "|---|---|---|",
+        f"| step time grows no faster than N^1.1 from 10,000 to {top:,} | N^{growth:.2f} | "
+        f"{'yes' if growth <= 1.1 else 'no'} |",
+        f"| a 40,000 step costs <= 50 PPE matvecs | {by_n[40000]['step_in_matvecs']:.0f} | "
+        f"{'yes' if by_n[40000]['step_in_matvecs'] <= 50 else 'no'} |",
+        f"| hot_blob N = 2500 to t = 0.005 under 5 s after compilation | {run['wall_s']:.1f} s "
+        f"({run['steps']} steps, mean PPE iterations {run['ppe_iterations_mean']:.1f}) | "
+        f"{'yes' if run['wall_s'] < 5.0 else 'no'} |",
+        "",
+        f'Regenerate: `python -c "from mps.bench import run_bench; '
+        f"run_bench(__import__('pathlib').Path('{out_dir}'), quick={quick})\"`",
+    ]
+    md = out_dir / "mps.md"
+    md.write_text("\n".join(lines) + "\n")
+    return md
+
+
+if __name__ == "__main__":
+    quick = "--quick" in sys.argv
+    print(run_bench(Path("reports/bench"), quick=quick))

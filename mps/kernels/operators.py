@@ -1,0 +1,250 @@
+"""MPS operators and matrix assembly on CSR neighbour lists (Numba).
+
+Conventions: neighbour lists hold every pair closer than the largest radius;
+each operator takes its own radius `re` and ignores pairs at or beyond it, so
+the 2.1 l0 operators are filters of the 4.0 l0 search. Rows are the first
+`n_rows` particles (fluid first, then wall, then dummy particles).
+Plain NumPy versions of each operator live in `mps.kernels.numpy_reference`
+(tests only).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from mps.kernels import PARALLEL
+
+
+@nb.njit(cache=True, inline="always")
+def weight(r, re):
+    """w(r) = re/r - 1 for r < re, else 0 (the seed's kernel)."""
+    if r >= re:
+        return 0.0
+    return re / r - 1.0
+
+
+@nb.njit(cache=True, parallel=PARALLEL)
+def pair_distances(x, y, offsets, indices, n_rows):
+    """Distances of the listed pairs at new positions (the lists themselves are kept)."""
+    out = np.empty(offsets[n_rows], dtype=np.float64)
+    for i in nb.prange(n_rows):
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            dx = x[j] - x[i]
+            dy = y[j] - y[i]
+            out[k] = np.sqrt(dx * dx + dy * dy)
+    return out
+
+
+@nb.njit(cache=True, parallel=PARALLEL)
+def number_density(offsets, indices, distances, re, n_rows):
+    """n_i = sum_j w(r_ij) over every listed neighbour."""
+    n = np.zeros(n_rows, dtype=np.float64)
+    for i in nb.prange(n_rows):
+        s = 0.0
+        for k in range(offsets[i], offsets[i + 1]):
+            s += weight(distances[k], re)
+        n[i] = s
+    return n
+
+
+@nb.njit(cache=True, parallel=PARALLEL)
+def laplacian(phi, offsets, indices, distances, re, coef, n_rows):
+    """coef * sum_j (phi_j - phi_i) w_ij, with coef = 2d/(lambda n0)."""
+    out = np.empty(n_rows, dtype=np.float64)
+    for i in nb.prange(n_rows):
+        s = 0.0
+        pi = phi[i]
+        for k in range(offsets[i], offsets[i + 1]):
+            s += (phi[indices[k]] - pi) * weight(distances[k], re)
+        out[i] = coef * s
+    return out
+
+
+@nb.njit(cache=True, parallel=PARALLEL)
+def ghost_laplacian_term(phi, offsets, indices, distances, re, coef, n_rows, first_ghost):
+    """coef * sum over ghost neighbours j >= first_ghost of w_ij phi_j (the implicit RHS part)."""
+    out = np.zeros(n_rows, dtype=np.float64)
+    for i in nb.prange(n_rows):
+        s = 0.0
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            if j >= first_ghost:
+                s += phi[j] * weight(distances[k], re)
+        out[i] = coef * s
+    return out
+
+
+@nb.njit(cache=True, parallel=PARALLEL)
+def gradient_min_reference(p, x, y, offsets, indices, distances, re, d_over_n0, n_rows):
+    """(d/n0) sum_j (p_j - p_hat_i) r_ij w / r^2, p_hat_i = min(p_i, min_j p_j) within re."""
+    gx = np.empty(n_rows, dtype=np.float64)
+    gy = np.empty(n_rows, dtype=np.float64)
+    for i in nb.prange(n_rows):
+        p_hat = p[i]
+        for k in range(offsets[i], offsets[i + 1]):
+            if distances[k] < re and p[indices[k]] < p_hat:
+                p_hat = p[indices[k]]
+        sx = 0.0
+        sy = 0.0
+        for k in range(offsets[i], offsets[i + 1]):
+            r = distances[k]
+            if r < re:
+                j = indices[k]
+                f = (p[j] - p_hat) * (re / r - 1.0) / (r * r)
+                sx += f * (x[j] - x[i])
+                sy += f * (y[j] - y[i])
+        gx[i] = d_over_n0 * sx
+        gy[i] = d_over_n0 * sy
+    return gx, gy
+
+
+@nb.njit(cache=True, parallel=PARALLEL)
+def divergence(u, v, x, y, offsets, indices, distances, re, d_over_n0, n_rows):
+    """(d/n0) sum_j (u_j - u_i) . r_ij w / r^2."""
+    out = np.empty(n_rows, dtype=np.float64)
+    for i in nb.prange(n_rows):
+        s = 0.0
+        for k in range(offsets[i], offsets[i + 1]):
+            r = distances[k]
+            if r < re:
+                j = indices[k]
+                s += ((u[j] - u[i]) * (x[j] - x[i]) + (v[j] - v[i]) * (y[j] - y[i])) * (
+                    (re / r - 1.0) / (r * r)
+                )
+        out[i] = d_over_n0 * s
+    return out
+
+
+@nb.njit(cache=True, parallel=PARALLEL)
+def laplacian_matrix(offsets, indices, distances, re, coef, n_rows, n_diag):
+    """The Laplacian as CSR (indptr, indices, data) over the first n_rows particles.
+
+    Off-diagonal entries coef w_ij for neighbours j < n_rows; the diagonal is
+    -coef sum w_ij over neighbours j < n_diag. With n_diag = n_rows the matrix
+    is a graph Laplacian (rows sum to zero: the Neumann-like wall treatment of
+    the classic MPS, whose dummy particles are not in the pressure equation);
+    with n_diag > n_rows the other neighbours carry known (ghost) values whose
+    part goes to the right-hand side. Columns in neighbour-list order (not
+    sorted), diagonal first; symmetric when the pair list is. Also returns the
+    position of each row's diagonal entry in `data`.
+    """
+    counts = np.empty(n_rows, dtype=np.int64)
+    for i in nb.prange(n_rows):
+        c = 1
+        for k in range(offsets[i], offsets[i + 1]):
+            if indices[k] < n_rows and distances[k] < re:
+                c += 1
+        counts[i] = c
+    indptr = np.zeros(n_rows + 1, dtype=np.int32)
+    total = 0
+    for i in range(n_rows):
+        total += counts[i]
+        indptr[i + 1] = total
+    cols = np.empty(total, dtype=np.int32)
+    data = np.empty(total, dtype=np.float64)
+    diagonal = np.empty(n_rows, dtype=np.int32)
+    for i in nb.prange(n_rows):
+        # The diagonal leads each row; the other columns follow the neighbour list's order.
+        m = indptr[i] + 1
+        diag = 0.0
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            r = distances[k]
+            if r >= re:
+                continue
+            w = re / r - 1.0
+            if j < n_diag:
+                diag -= w
+            if j < n_rows:
+                cols[m] = j
+                data[m] = coef * w
+                m += 1
+        cols[indptr[i]] = i
+        data[indptr[i]] = coef * diag
+        diagonal[i] = indptr[i]
+    return indptr, cols, data, diagonal
+
+
+@nb.njit(cache=True)
+def mirror_interpolation(qx, qy, x, y, offsets, indices, distances, radius, l0):
+    """Weights of a weighted linear least-squares fit at each query point (CSR rows).
+
+    phi(q) ~ sum_k a_k phi_k is exact for linear fields; the MPS weight
+    radius/r - 1 makes it interpolate a particle that sits on the point.
+    Falls back to the weighted mean where fewer than three points or a
+    degenerate cloud make the fit ill-posed.
+    """
+    nq = qx.size
+    coef = np.zeros(offsets[nq], dtype=np.float64)
+    for q in range(nq):
+        a = offsets[q]
+        b = offsets[q + 1]
+        hit = -1
+        for k in range(a, b):
+            if distances[k] < 1e-9 * l0:
+                hit = k
+                break
+        if hit >= 0:
+            coef[hit] = 1.0
+            continue
+        # Normal equations M c = e1 for the basis (1, dx/l0, dy/l0).
+        m00 = m01 = m02 = m11 = m12 = m22 = 0.0
+        wsum = 0.0
+        for k in range(a, b):
+            r = distances[k]
+            w = radius / r - 1.0
+            j = indices[k]
+            ex = (x[j] - qx[q]) / l0
+            ey = (y[j] - qy[q]) / l0
+            m00 += w
+            m01 += w * ex
+            m02 += w * ey
+            m11 += w * ex * ex
+            m12 += w * ex * ey
+            m22 += w * ey * ey
+            wsum += w
+        if wsum <= 0.0:
+            continue
+        # First row of the inverse of the symmetric 3 x 3 matrix (cofactors).
+        c0 = m11 * m22 - m12 * m12
+        c1 = -(m01 * m22 - m12 * m02)
+        c2 = m01 * m12 - m11 * m02
+        det = m00 * c0 + m01 * c1 + m02 * c2
+        if b - a >= 3 and abs(det) > 1e-10 * wsum * wsum * wsum:
+            for k in range(a, b):
+                r = distances[k]
+                w = radius / r - 1.0
+                j = indices[k]
+                ex = (x[j] - qx[q]) / l0
+                ey = (y[j] - qy[q]) / l0
+                coef[k] = w * (c0 + c1 * ex + c2 * ey) / det
+        else:
+            for k in range(a, b):
+                coef[k] = (radius / distances[k] - 1.0) / wsum
+    return coef
+
+
+@nb.njit(cache=True)
+def ghost_block(offsets, indices, distances, re, coef, n_rows, first_ghost, n_ghost):
+    """CSR (indptr, indices, data) of coef w_ij: rows < n_rows, ghost columns j - first_ghost."""
+    indptr = np.zeros(n_rows + 1, dtype=np.int32)
+    for i in range(n_rows):
+        c = 0
+        for k in range(offsets[i], offsets[i + 1]):
+            if indices[k] >= first_ghost and distances[k] < re:
+                c += 1
+        indptr[i + 1] = indptr[i] + c
+    cols = np.empty(indptr[n_rows], dtype=np.int32)
+    data = np.empty(indptr[n_rows], dtype=np.float64)
+    for i in range(n_rows):
+        m = indptr[i]
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            r = distances[k]
+            if j >= first_ghost and r < re:
+                cols[m] = j - first_ghost
+                data[m] = coef * (re / r - 1.0)
+                m += 1
+    return indptr, cols, data

@@ -1,0 +1,180 @@
+"""Method options of the MPS core: everything that is not physics.
+
+Options live beside the scene (../shared/DESIGN.md section 4). The keys are
+the options-TOML keys, the CLI flag names (with - for _) and the names
+recorded in run files. Every check runs on construction, so a bad value is an
+`OptionsError` naming the option, the value and what is allowed before any
+work starts. Checks that need the scene (does the particle count fill the
+domain, does an arrangement file fit) are in `mps.arrangements.resolve`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+ARRANGEMENTS = ("lattice", "hex", "jitter", "relaxed")
+IMPLICIT_EXPLICIT = ("implicit", "explicit")
+LINEAR_SOLVERS = ("cg-amg", "cg-ilu", "direct")
+DEFAULT_PARTICLES = 2500
+
+# PPE sources by name: name -> one-line description. `mps.stepper` maps each
+# name to the function that builds the right-hand side; add a source there and here.
+PPE_SOURCES: dict[str, str] = {
+    "density": "-(gamma/dt^2) (n* - n0)/n0, the seed's number-density deviation "
+    "(Koshizuka & Oka 1996), gamma = ppe_relaxation",
+}
+
+
+class OptionsError(ValueError):
+    """An MPS option is invalid. The message names the option, the value and what is allowed."""
+
+
+def _err(key: str, value: Any, allowed: str) -> OptionsError:
+    return OptionsError(f"MPS option {key} = {value!r}: {allowed}")
+
+
+def _number(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _err(key, value, "must be a number")
+    if not math.isfinite(value):
+        raise _err(key, value, "must be finite")
+    return float(value)
+
+
+def _integer(key: str, value: Any, least: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < least:
+        raise _err(key, value, f"must be an integer >= {least}")
+    return value
+
+
+def _choice(key: str, value: Any, allowed: tuple[str, ...] | list[str]) -> str:
+    if value not in allowed:
+        raise _err(key, value, f"allowed: {', '.join(allowed)}")
+    return value
+
+
+@dataclass(frozen=True)
+class MPSOptions:
+    """MPS method options. Lengths (r_e) are in units of the spacing l0."""
+
+    particles: int | None = None  # fluid particle count N; default 2500 when spacing is unset
+    spacing: float | None = None  # l0 directly
+    arrangement: str = "lattice"  # lattice | hex | jitter | relaxed | path to a run file
+    jitter_amplitude: float = 0.1  # fraction of l0, uniform in [-a, a] per coordinate
+    arrangement_seed: int = 0
+    re_laplacian: float = 4.0
+    re_gradient: float = 2.1
+    ppe_source: str = "density"
+    # Fraction of the number-density deviation the pressure removes per step (MPS-Basic's
+    # relaxation coefficient 0.2). Measured on hot_blob, N = 2500, lattice: 1.0 and 0.5
+    # blow up within 40 and 150 steps (growing even-odd pressure oscillation); 0.2 runs.
+    ppe_relaxation: float = 0.2
+    viscosity: str = "implicit"
+    diffusion: str = "implicit"
+    courant: float = 0.2
+    linear_solver: str = "cg-amg"
+    tolerance: float = 1.0e-8  # relative residual of every linear solve
+    checkpoint_every: int = 0  # steps; 0 = off
+    max_steps: int | None = None  # stop early (smoke tests)
+
+    def __post_init__(self) -> None:
+        if self.particles is not None and self.spacing is not None:
+            raise _err(
+                "particles",
+                self.particles,
+                f"give either particles or spacing, not both (spacing = {self.spacing!r})",
+            )
+        if self.particles is not None:
+            _integer("particles", self.particles, 4)
+        if self.spacing is not None and _number("spacing", self.spacing) <= 0.0:
+            raise _err("spacing", self.spacing, "must be > 0")
+        if not isinstance(self.arrangement, (str, Path)) or not str(self.arrangement):
+            raise _err(
+                "arrangement",
+                self.arrangement,
+                f"allowed: {', '.join(ARRANGEMENTS)} or the path of a particle run file",
+            )
+        if isinstance(self.arrangement, Path):
+            object.__setattr__(self, "arrangement", str(self.arrangement))
+        a = _number("jitter_amplitude", self.jitter_amplitude)
+        if not 0.0 <= a < 0.5:
+            raise _err(
+                "jitter_amplitude", a, "must be in [0, 0.5) (a fraction of l0; 0.5 reaches walls)"
+            )
+        _integer("arrangement_seed", self.arrangement_seed, 0)
+        for key in ("re_laplacian", "re_gradient"):
+            re = _number(key, getattr(self, key))
+            if re < 1.0:
+                raise _err(
+                    key, re, "must be >= 1.0 (in units of l0; below l0 a lattice has no neighbours)"
+                )
+            if re > 8.0:
+                raise _err(key, re, "must be <= 8.0 (in units of l0)")
+        if self.re_gradient > self.re_laplacian:
+            raise _err(
+                "re_gradient",
+                self.re_gradient,
+                f"must be <= re_laplacian = {self.re_laplacian} (one search at the larger radius)",
+            )
+        _choice("ppe_source", self.ppe_source, list(PPE_SOURCES))
+        relax = _number("ppe_relaxation", self.ppe_relaxation)
+        if not 0.0 < relax <= 1.0:
+            raise _err("ppe_relaxation", relax, "must be in (0, 1]")
+        _choice("viscosity", self.viscosity, IMPLICIT_EXPLICIT)
+        _choice("diffusion", self.diffusion, IMPLICIT_EXPLICIT)
+        c = _number("courant", self.courant)
+        if not 0.0 < c <= 1.0:
+            raise _err("courant", c, "must be in (0, 1]")
+        _choice("linear_solver", self.linear_solver, LINEAR_SOLVERS)
+        tol = _number("tolerance", self.tolerance)
+        if not 0.0 < tol < 1.0:
+            raise _err("tolerance", tol, "must be in (0, 1) (a relative residual)")
+        _integer("checkpoint_every", self.checkpoint_every, 0)
+        if self.max_steps is not None:
+            _integer("max_steps", self.max_steps, 1)
+
+    # -- derived
+    @property
+    def particle_count(self) -> int | None:
+        """The requested fluid particle count (2500 if neither particles nor spacing is set)."""
+        if self.particles is None and self.spacing is None:
+            return DEFAULT_PARTICLES
+        return self.particles
+
+    @property
+    def arrangement_is_file(self) -> bool:
+        return self.arrangement not in ARRANGEMENTS
+
+    # -- conversion
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> MPSOptions:
+        allowed = [f.name for f in dataclasses.fields(cls)]
+        for key, value in data.items():
+            if key not in allowed:
+                raise _err(key, value, f"unknown option; allowed: {', '.join(allowed)}")
+        return cls(**dict(data))
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> MPSOptions:
+        path = Path(path)
+        if not path.exists():
+            raise OptionsError(f"options file {str(path)!r} does not exist")
+        try:
+            data = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise OptionsError(f"options file {str(path)!r} is not valid TOML: {exc}") from None
+        if "mps" in data and isinstance(data["mps"], dict) and len(data) == 1:
+            data = data["mps"]  # an [mps] table is accepted as well as top-level keys
+        return cls.from_dict(data)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def replace(self, **changes: Any) -> MPSOptions:
+        return dataclasses.replace(self, **changes)

@@ -1,0 +1,66 @@
+"""Which terms a scene needs: read `scene.needs()` once, run only those.
+
+The stepper reads these flags once and never runs a disabled part (no C
+array without composition, no energy equation when T cannot change, no
+momentum or pressure solve when no body force can drive flow: a fluid that
+starts at rest with no buoyancy stays at rest exactly).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from mps.options import MPSOptions
+from mps.scene import Scene
+
+
+@dataclass(frozen=True)
+class Scheme:
+    energy: bool  # the temperature diffusion step
+    composition: bool  # a C array exists
+    thermal_buoyancy: bool  # Pr Ra T
+    compositional_buoyancy: bool  # - Pr Ra B C
+    flow: bool  # viscosity, provisional move, pressure solve, correction
+    viscosity: str  # implicit | explicit
+    diffusion: str  # implicit | explicit
+    ppe_source: str
+    Ra: float
+    Pr: float
+    buoyancy_ratio: float
+
+    @property
+    def buoyancy(self) -> bool:
+        return self.thermal_buoyancy or self.compositional_buoyancy
+
+    @property
+    def active_terms(self) -> tuple[str, ...]:
+        """Names of the terms the stepper runs, in step order."""
+        terms = []
+        if self.flow:
+            terms.append(f"viscosity:{self.viscosity}")
+            if self.thermal_buoyancy:
+                terms.append("buoyancy:thermal")
+            if self.compositional_buoyancy:
+                terms.append("buoyancy:compositional")
+            terms.append(f"pressure:{self.ppe_source}")
+        if self.energy:
+            terms.append(f"diffusion:{self.diffusion}")
+        return tuple(terms)
+
+
+def scheme_for(scene: Scene, options: MPSOptions) -> Scheme:
+    needs = scene.needs()
+    compositional = needs.composition and scene.Ra > 0.0 and scene.buoyancy_ratio != 0.0
+    return Scheme(
+        energy=needs.temperature,
+        composition=needs.composition,
+        thermal_buoyancy=needs.thermal_buoyancy,
+        compositional_buoyancy=compositional,
+        flow=needs.thermal_buoyancy or compositional,
+        viscosity=options.viscosity,
+        diffusion=options.diffusion,
+        ppe_source=options.ppe_source,
+        Ra=scene.Ra,
+        Pr=scene.Pr,
+        buoyancy_ratio=scene.buoyancy_ratio,
+    )

@@ -1,0 +1,74 @@
+"""MPS options: validation before any work starts, TOML round trip, arrangement checks."""
+
+from pathlib import Path
+
+import pytest
+
+from mps.arrangements import resolve
+from mps.options import MPSOptions, OptionsError
+from mps.scene import load_scene
+
+
+def test_defaults_give_the_seed_lattice():
+    scene = load_scene("hot_blob")
+    arrangement = resolve(scene, MPSOptions())
+    assert (arrangement.nx, arrangement.ny) == (50, 50)
+    assert arrangement.l0 == pytest.approx(0.02, rel=1e-14)
+
+
+@pytest.mark.parametrize(
+    "changes, option",
+    [
+        ({"re_laplacian": 0.9}, "re_laplacian"),
+        ({"re_gradient": 0.5}, "re_gradient"),
+        ({"courant": 0.0}, "courant"),
+        ({"courant": 1.5}, "courant"),
+        ({"viscosity": "semi"}, "viscosity"),
+        ({"linear_solver": "gmres"}, "linear_solver"),
+        ({"particles": 2500, "spacing": 0.02}, "particles"),
+        ({"jitter_amplitude": 0.5}, "jitter_amplitude"),
+        ({"ppe_source": "hs"}, "ppe_source"),
+        ({"checkpoint_every": -1}, "checkpoint_every"),
+    ],
+)
+def test_bad_values_name_the_option(changes, option):
+    with pytest.raises(OptionsError, match=option):
+        MPSOptions(**changes)
+
+
+def test_unknown_key_is_an_error():
+    with pytest.raises(OptionsError, match="unknown option"):
+        MPSOptions.from_dict({"particle": 2500})
+
+
+def test_toml_round_trip(tmp_path: Path):
+    path = tmp_path / "opts.toml"
+    path.write_text('particles = 10000\narrangement = "hex"\ncourant = 0.1\n')
+    options = MPSOptions.from_toml(path)
+    assert options.particles == 10000 and options.arrangement == "hex"
+    assert MPSOptions.from_dict(options.to_dict()) == options
+
+
+def test_count_that_does_not_fill_the_box():
+    scene = load_scene("hot_blob", ["domain.Lx=1.4"])
+    # 1.4 x 1 is filled by l0 = 0.2/k only: 3500 particles (70 x 50) fit, 2500 cannot.
+    assert resolve(scene, MPSOptions(particles=3500)).nx == 70
+    with pytest.raises(OptionsError, match="particles"):
+        resolve(scene, MPSOptions(particles=37))
+    with pytest.raises(OptionsError, match="spacing"):
+        resolve(scene, MPSOptions(spacing=0.03))
+
+
+def test_missing_or_unfitting_arrangement_file(tmp_path: Path):
+    scene = load_scene("hot_blob")
+    with pytest.raises(OptionsError, match="arrangement"):
+        resolve(scene, MPSOptions(arrangement=str(tmp_path / "nope.nc")))
+    junk = tmp_path / "junk.nc"
+    junk.write_text("not netcdf")
+    with pytest.raises(OptionsError, match="arrangement"):
+        resolve(scene, MPSOptions(arrangement=str(junk)))
+
+
+def test_relaxed_is_not_available_yet():
+    with pytest.raises(OptionsError, match="relaxed"):
+        resolve(load_scene("hot_blob"), MPSOptions(arrangement="relaxed"))

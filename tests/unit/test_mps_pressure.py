@@ -1,0 +1,55 @@
+"""The closed box's pressure equation is singular (constants); the solver fixes that explicitly.
+
+The right-hand side and every preconditioner output are projected onto zero
+mean, which makes the system consistent and CG well defined. A prototype
+without the projection stalled and returned NaN with an AMG preconditioner.
+"""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from mps.kernels import operators as ops
+from mps.options import MPSOptions
+from mps.run import prepare
+from mps.scene import load_scene
+from mps.stepper import PressureSolver, Timer
+
+
+@pytest.fixture(scope="module")
+def pressure_system():
+    stepper = prepare(load_scene("hot_blob"), MPSOptions(particles=900, arrangement="jitter"))
+    s = stepper.system
+    c = s.constants
+    state = stepper.initial_state()
+    hood = stepper.find_neighbours(state)
+    m = s.n_ppe
+    indptr, cols, data, _ = ops.laplacian_matrix(
+        hood.offsets, hood.indices, hood.distances, c.re_laplacian, -c.laplacian_coef, m, m
+    )
+    A = sp.csr_matrix((data, cols, indptr), shape=(m, m))
+    n = ops.number_density(hood.offsets, hood.indices, hood.distances, c.re_gradient, m)
+    b = (n - c.n0_gradient) / c.n0_gradient  # does not sum to zero: inconsistent as it stands
+    return A, b
+
+
+def test_matrix_is_singular_and_rhs_inconsistent(pressure_system):
+    A, b = pressure_system
+    assert np.abs(A @ np.ones(A.shape[0])).max() < 1e-9 * np.abs(A.data).max()
+    assert abs(b.mean()) > 1e-6 * np.abs(b).max()
+
+
+@pytest.mark.parametrize("method", ["cg-amg", "cg-ilu", "direct"])
+def test_projected_solve_converges(pressure_system, method):
+    A, b = pressure_system
+    solver = PressureSolver(method, 1e-8, Timer())
+    q, iterations, residual = solver.solve(A, b, np.zeros_like(b))
+    assert np.isfinite(q).all()
+    assert abs(q.mean()) < 1e-12 * np.abs(q).max()
+    assert residual < 1e-8 if method != "direct" else residual < 1e-10
+    reference, _, _ = PressureSolver("direct", 1e-8, Timer()).solve(A, b, np.zeros_like(b))
+    # CG stops at 1e-8 relative residual; the error in q is at most cond(A) times that.
+    # Measured agreement with the direct solve: see the assertion's printed value.
+    difference = np.abs(q - reference).max() / np.abs(reference).max()
+    print(f"{method}: {iterations} iterations, residual {residual:.2e}, vs direct {difference:.2e}")
+    assert difference < 1e-5
