@@ -101,6 +101,13 @@ def provenance_section(elapsed: float, quick: bool, full: bool) -> str:
     )
 
 
+def write_study_page(result: StudyResult, out_dir: Path) -> Path:
+    """One study's section as its own page, reports/<study>.md (for `mpsbench study`)."""
+    path = out_dir / f"{result.name}.md"
+    atomic_write_text(path, f"# {result.name} study\n\n{result.markdown}\n")
+    return path
+
+
 def make_report(
     *,
     quick: bool = False,

@@ -154,12 +154,10 @@ def lattice_neighbourhood(lattice: str, dx: float, dy: float, radius: float) -> 
 
 
 def relaxed_positions(scene: Scene, n_particles: int) -> tuple[np.ndarray, np.ndarray]:
-    """The seed's arrangement (a): a relaxed snapshot of a Benard run. Plug-in point."""
-    raise OptionsError(
-        "MPS option arrangement = 'relaxed': arrangement 'relaxed' is not available yet "
-        "(it comes with the Benard issue); allowed now: lattice, hex, jitter, or the path of a "
-        "particle run file"
-    )
+    """The seed's arrangement (a): a relaxed snapshot of a steady Benard run (mps.relaxed)."""
+    from mps.relaxed import relaxed_positions as positions
+
+    return positions(scene, n_particles)
 
 
 def resolve(scene: Scene, options: MPSOptions) -> Arrangement:

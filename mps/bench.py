@@ -28,7 +28,6 @@ PHASES = (
     "neighbours",
     "assembly",
     "viscosity_solve",
-    "implicit_setup",
     "ppe_setup",
     "ppe_solve",
     "correction",

@@ -37,9 +37,7 @@ MPS_FLAGS = {
     "re_laplacian": "re_laplacian",
     "re_gradient": "re_gradient",
     "ppe_source": "ppe_source",
-    "gradient": "gradient",
-    "laplacian": "laplacian",
-    "shifting": "shifting",
+    "ppe_relaxation": "ppe_relaxation",
     "viscosity": "viscosity",
     "diffusion": "diffusion",
     "courant": "courant",
@@ -60,25 +58,29 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see --help)\n")
 
 
+# Every exception type that means "the user gave bad input", by module and name. Each is
+# a ValueError subclass raised before any work starts; imported lazily, like the solvers.
+INPUT_ERRORS = {
+    "mps.scene": ("SceneError",),
+    "mps.io": ("RunFileError",),
+    "mps.options": ("OptionsError",),
+    "reference.grid": ("GridSpecError", "UnsupportedScene"),
+    "reference.projection": ("ProjectionOptionError",),
+    "reference.fipy_solver": ("FipyOptionError",),
+    "reference.pypde_solver": ("PypdeOptionError",),
+    "reference.converged": ("ConvergedReferenceError",),
+    "reference.bench": ("BenchError",),
+    "comparisons.store": ("RunSpecError",),
+    "comparisons.executor": ("ExecutorError",),
+}
+
+
 def _input_errors() -> tuple[type[BaseException], ...]:
-    """Every exception type that means 'the user gave bad input'."""
-    from mps.io import RunFileError
-    from mps.scene import SceneError
-    from reference.grid import GridSpecError, UnsupportedScene
-
-    errors: list[type[BaseException]] = [
-        InputError,
-        SceneError,
-        RunFileError,
-        GridSpecError,
-        UnsupportedScene,
-    ]
-    try:
-        from mps.options import OptionsError
-
-        errors.append(OptionsError)
-    except ImportError:
-        pass
+    errors: list[type[BaseException]] = [InputError]
+    for module_name, names in INPUT_ERRORS.items():
+        module = sys.modules.get(module_name)  # only modules in use can have raised
+        if module is not None:
+            errors.extend(getattr(module, name) for name in names if hasattr(module, name))
     return tuple(errors)
 
 
@@ -160,7 +162,9 @@ def cmd_run(args: argparse.Namespace) -> int:
                 raise InputError(f"--{flag} applies to grid solvers, not to --solver mps")
         options = _mps_options(args)
         run_mps = _solver_function("mps")
-        resolution = f"N{options.particles}" if options.particles else f"l0{options.spacing}"
+        resolution = (
+            f"N{options.particle_count}" if options.spacing is None else f"l0{options.spacing:g}"
+        )
         out = Path(args.out) if args.out else default_output(scene.name, "mps", resolution)
         run_mps(scene, options, out=out, progress=progress, resume=args.resume)
     else:
@@ -211,8 +215,12 @@ def cmd_study(args: argparse.Namespace) -> int:
         module = importlib.import_module(f"comparisons.studies.{args.study}")
     except ImportError:
         raise InputError(f"study {args.study}: not available in this build yet") from None
-    path = module.run_study(quick=args.quick, scheduler=args.scheduler, progress=not args.quiet)
-    print(path)
+    from comparisons.report import REPORT_DIR, write_study_page
+
+    result = module.run_study(
+        quick=args.quick, scheduler=args.scheduler, progress=not args.quiet, out_dir=REPORT_DIR
+    )
+    print(write_study_page(result, REPORT_DIR))
     return 0
 
 
@@ -291,9 +299,9 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--re-laplacian", type=float, help="Laplacian radius in units of l0 [4.0]")
     m.add_argument("--re-gradient", type=float, help="gradient/density radius in l0 [2.1]")
     m.add_argument("--ppe-source", help="pressure Poisson source [density]")
-    m.add_argument("--gradient", help="pressure gradient operator variant")
-    m.add_argument("--laplacian", help="Laplacian operator variant")
-    m.add_argument("--shifting", help="particle shifting variant")
+    m.add_argument(
+        "--ppe-relaxation", type=float, help="relaxation of the density source (0, 1] [0.2]"
+    )
     m.add_argument("--viscosity", choices=("implicit", "explicit"))
     m.add_argument("--diffusion", choices=("implicit", "explicit"))
     m.add_argument("--courant", type=float, help="Courant number in (0, 1] [0.2]")
@@ -317,12 +325,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("reference", help="make the grid-converged reference of hot_blob")
     p.add_argument("kind", choices=("converged",))
     p.add_argument("--levels", default="200,400,800", help="three grids, e.g. 200,400,800")
-    p.add_argument("--out", default="runs/hot_blob-converged.nc")
+    p.add_argument("--out", default="runs/reference/converged_hot_blob.nc")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_reference)
 
     p = sub.add_parser("study", help="run a study")
-    p.add_argument("study", choices=("arrangement", "convergence", "pareto", "stability"))
+    p.add_argument(
+        "study", choices=("arrangement", "heavy_layer", "convergence", "pareto", "stability")
+    )
     p.add_argument("--quick", action="store_true")
     p.add_argument("--scheduler", help="dask.distributed scheduler address (default: local pool)")
     p.add_argument("--quiet", action="store_true")

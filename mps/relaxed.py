@@ -26,11 +26,15 @@ import xarray as xr
 from mps.scene import Scene, load_scene
 
 PACKAGE_DATA = Path(__file__).resolve().parent / "data"
-# Time to steady state of benard (Ra 1e4, Pr 7) from T = 0: measured from MPS runs at
-# N = 2500 (kinetic energy peaks near t = 0.1, settles by t ~ 0.3); see issue 5's note.
-RELAXED_END_TIME = 0.4
+# Time to steady state of benard (Ra 1e4, Pr 7) from T = 0. py-pde and FiPy at 64 x 64:
+# kinetic energy peaks near t = 0.1 and settles by t ~ 0.4; MPS at N = 2500: see the
+# shipped file's relaxed_steadiness. 0.5 leaves the 0.05 window a margin past settling.
+RELAXED_END_TIME = 0.5
 STEADY_WINDOW = 0.05
 STEADY_TOLERANCE = 0.02
+# A step shorter than this fraction of the median dt is a landing step (see regular_samples).
+SHORT_STEP_FRACTION = 0.5
+STEADY_SERIES = ("dt", "kinetic_energy", "vrms", "nusselt_bottom", "nusselt_top")
 
 
 class RelaxedArrangementError(RuntimeError):
@@ -58,29 +62,66 @@ def relaxed_available(n: int, Lx: float = 1.0, Ly: float = 1.0) -> bool:
     return relaxed_path(Lx, Ly, n).exists()
 
 
-def benard_box(Lx: float, Ly: float) -> Scene:
-    """The benard scene in an Lx x Ly box, run to RELAXED_END_TIME."""
+def benard_box(Lx: float, Ly: float, end_time: float = RELAXED_END_TIME) -> Scene:
+    """The benard scene in an Lx x Ly box, run to `end_time` (default RELAXED_END_TIME)."""
+    if not (isinstance(end_time, (int, float)) and end_time > STEADY_WINDOW):
+        raise ValueError(
+            f"end_time = {end_time!r}: must be a number > the steadiness window {STEADY_WINDOW}"
+        )
     scene = load_scene("benard", [f"domain.Lx={float(Lx)!r}", f"domain.Ly={float(Ly)!r}"])
     return scene.replace(
-        end_time=RELAXED_END_TIME, output_times=(0.0, RELAXED_END_TIME), diagnostics_interval=1e-3
+        end_time=float(end_time), output_times=(0.0, float(end_time)), diagnostics_interval=1e-3
     )
 
 
+def regular_samples(ds: xr.Dataset, fraction: float = SHORT_STEP_FRACTION) -> np.ndarray:
+    """Mask of diagnostic samples not taken on a step shortened to land on an output time.
+
+    MPS's number-density pressure source corrects a position error that does not
+    scale with dt, so the velocity of a step shortened to hit an output time
+    spikes for that one step (measured: kinetic energy 10-1000 x its neighbours).
+    Such samples (dt < fraction x the median dt) are not the flow's state.
+    """
+    if "dt" not in ds:
+        return np.ones(ds.sizes["t_diag"], dtype=bool)
+    dt = ds["dt"].values
+    finite = np.isfinite(dt) & (dt > 0.0)
+    if not finite.any():
+        return np.ones(dt.size, dtype=bool)
+    return ~finite | (dt >= fraction * float(np.median(dt[finite])))
+
+
 def steadiness(ds: xr.Dataset, window: float = STEADY_WINDOW) -> dict[str, float]:
-    """Largest relative deviation from the final value over the last `window`, per quantity."""
+    """Largest relative deviation from the median over the last `window`, per quantity.
+
+    Samples on shortened landing steps (`regular_samples`) are left out.
+    """
     t = ds["t_diag"].values
-    last = t >= t[-1] - window
+    last = (t >= t[-1] - window) & regular_samples(ds)
     out = {}
     for name in ("kinetic_energy", "nusselt_bottom"):
         values = ds[name].values[last]
-        out[name] = float(np.max(np.abs(values - values[-1])) / abs(values[-1]))
+        centre = float(np.median(values))
+        out[name] = float(np.max(np.abs(values - centre)) / abs(centre))
     return out
 
 
 def make_relaxed_arrangement(
-    box: Scene, n: int, *, force: bool = False, progress: bool = True, out: Path | None = None
+    box: Scene,
+    n: int,
+    *,
+    force: bool = False,
+    progress: bool = True,
+    out: Path | None = None,
+    end_time: float = RELAXED_END_TIME,
+    tolerance: float = STEADY_TOLERANCE,
 ) -> Path:
-    """Run benard in `box`'s domain from a lattice to steady state; store the fluid positions."""
+    """Run benard in `box`'s domain from a lattice to steady state; store the fluid positions.
+
+    `end_time` and `tolerance` exist for tests (a tiny run); the arrangement the
+    project uses is always made with the defaults. Raises RelaxedArrangementError
+    when the run is not steady by `end_time`.
+    """
     from mps.io import KIND_FLUID, write_run
     from mps.options import MPSOptions
     from mps.run import run_mps
@@ -88,27 +129,31 @@ def make_relaxed_arrangement(
     path = out or relaxed_path(box.Lx, box.Ly, n)
     if path.exists() and not force:
         return path
-    scene = benard_box(box.Lx, box.Ly)
+    scene = benard_box(box.Lx, box.Ly, end_time)
     options = MPSOptions.from_dict({"particles": n, "arrangement": "lattice"})
     ds = run_mps(scene, options, out=None, progress=progress)
     steady = steadiness(ds)
-    if max(steady.values()) > STEADY_TOLERANCE:
+    if max(steady.values()) > tolerance:
+        # Keep the unsteady run's diagnostics for inspection before refusing it.
+        # (in the cache, never beside a shipped file: mps/**/*.nc is part of the code hash).
+        write_run(ds.drop_dims("particle"), cache_dir() / path.with_suffix(".unsteady.nc").name)
         raise RelaxedArrangementError(
-            f"benard with {n} particles was not steady by t = {RELAXED_END_TIME}: relative "
-            f"change over the last {STEADY_WINDOW} is {steady} (allowed {STEADY_TOLERANCE})"
+            f"benard with {n} particles was not steady by t = {end_time}: relative "
+            f"change over the last {STEADY_WINDOW} is {steady} (allowed {tolerance})"
         )
     final = ds.isel(time=[-1])
     fluid = ds["kind"].values == KIND_FLUID
     stored = final.isel(particle=np.nonzero(fluid)[0])
-    stored = stored[[v for v in ("x", "y", "u", "v", "p", "T", "kind") if v in stored]]
-    stored = stored.drop_dims("t_diag", errors="ignore")
+    # One snapshot of the fluid, plus the few diagnostic series that show it is steady.
+    keep = ("x", "y", "u", "v", "p", "T", "kind") + STEADY_SERIES
+    stored = stored[[v for v in keep if v in stored]]
     stored.attrs = dict(ds.attrs)
     stored.attrs.update(
         relaxed_from="benard from a square lattice",
-        relaxed_end_time=RELAXED_END_TIME,
+        relaxed_end_time=float(end_time),
         relaxed_steadiness=json.dumps(steady),
         relaxed_steady_window=STEADY_WINDOW,
-        relaxed_steady_tolerance=STEADY_TOLERANCE,
+        relaxed_steady_tolerance=float(tolerance),
         relaxed_command=f"mpsbench arrangement relaxed --particles {n} --Lx {box.Lx:g} "
         f"--Ly {box.Ly:g} --force",
     )

@@ -153,6 +153,10 @@ def _extra_attrs(stepper: Stepper, stop_reason: str, state: State) -> dict[str, 
         "steps": state.step,
         "stop_reason": stop_reason,
         "amg_rebuilds": stepper.pressure.rebuilds,
+        # Over every step of this process (the diagnostics sample only when due):
+        "ppe_solves": stepper.ppe_totals[0],
+        "ppe_iterations_mean": stepper.ppe_totals[1] / max(stepper.ppe_totals[0], 1),
+        "ppe_residual_max": stepper.ppe_totals[2],
         "diagnostics_sampling": "first step at or after each multiple of diagnostics_interval",
         "phase_calls": json.dumps(dict(stepper.timer.calls)),
     }

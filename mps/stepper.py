@@ -44,8 +44,11 @@ DIFFUSION_NUMBER = 0.125
 # iterations it needed right after the last rebuild (plus a small slack).
 AMG_GROWTH = 1.5
 AMG_SLACK = 3
-# Implicit diffusion solves switch from Jacobi to AMG preconditioning above this stiffness.
-IMPLICIT_AMG_STIFFNESS = 4.0
+IMPLICIT_MAXITER = 1000
+
+
+class ImplicitSolveError(RuntimeError):
+    """An implicit viscosity or diffusion solve did not converge."""
 
 
 class Timer:
@@ -223,7 +226,8 @@ class Stepper:
             system.constants.re_laplacian,
         )
         self.last_pressure_matrix: sp.csr_matrix | None = None  # for the benchmark
-        self._implicit_amg: dict[str, list] = {}  # phase -> [preconditioner, baseline, last]
+        self.implicit_iterations: dict[str, int] = {}  # last BiCGSTAB count per phase
+        self.ppe_totals = [0, 0, 0.0]  # solves, iterations, largest residual (every step)
         self._static: Neighbourhood | None = None  # reused when nothing moves
         self.neighbourhood: Neighbourhood | None = None
 
@@ -367,58 +371,36 @@ class Stepper:
                 return x - alpha * (L @ x + G @ (sign * (mirror @ x)))
 
             M = spla.LinearOperator(L.shape, matvec=apply, dtype=np.float64)
-            stiffness = alpha * float(np.max(-L.data[diag]))
-            precondition = self._implicit_preconditioner(L, diag, alpha, stiffness, phase)
+            # Jacobi on I - alpha L. (An AMG V-cycle of I - alpha L as the preconditioner
+            # stalled BiCGSTAB: 231 and 1000+ iterations at N = 40,000, 2026-12-14.)
+            inv_diag = 1.0 / (1.0 - alpha * L.data[diag])
+            precondition = spla.LinearOperator(L.shape, matvec=lambda r: inv_diag * r)
             count = [0]
 
             def tick(_):
                 count[0] += 1
 
             out, info = spla.bicgstab(
-                M, rhs, x0=phi, rtol=self.options.tolerance, atol=0.0, M=precondition,
+                M,
+                rhs,
+                x0=phi,
+                rtol=self.options.tolerance,
+                atol=0.0,
+                M=precondition,
                 callback=tick,
+                maxiter=IMPLICIT_MAXITER,
             )
-            if phase in self._implicit_amg:
-                self._implicit_amg[phase][2] = count[0]
-                if self._implicit_amg[phase][1] is None:
-                    self._implicit_amg[phase][1] = count[0]
-        return out
-
-    def _implicit_preconditioner(self, L, diag, alpha, stiffness, phase):
-        """Jacobi on I - alpha L for mild steps; an AMG V-cycle of it for stiff ones.
-
-        Stiff (alpha times the largest diagonal of -L above IMPLICIT_AMG_STIFFNESS): Jacobi
-        BiCGSTAB needed tens of iterations per solve at N = 160,000 (3.0 s of an 8.3 s
-        step). The hierarchy is reused like the pressure one (it only preconditions).
-        """
-        if stiffness <= IMPLICIT_AMG_STIFFNESS:
-            inv_diag = 1.0 / (1.0 - alpha * L.data[diag])
-            return spla.LinearOperator(L.shape, matvec=lambda r: inv_diag * r)
-        import pyamg
-
-        entry = self._implicit_amg.get(phase)
-        stale = entry is not None and entry[1] is not None and entry[2] > max(
-            AMG_GROWTH * entry[1], entry[1] + AMG_SLACK
-        )
-        if entry is None or stale:
-            data = -alpha * L.data
-            data[diag] += 1.0
-            S = sp.csr_matrix((data, L.indices, L.indptr), shape=L.shape)
-            with self.timer.phase("implicit_setup"):
-                ml = pyamg.smoothed_aggregation_solver(
-                    S,
-                    symmetry="hermitian",
-                    max_coarse=500,
-                    presmoother=("gauss_seidel", {"sweep": "forward"}),
-                    postsmoother=("gauss_seidel", {"sweep": "backward"}),
+            self.implicit_iterations[phase] = count[0]
+            if info != 0:
+                raise ImplicitSolveError(
+                    f"{phase}: BiCGSTAB did not reach the relative residual "
+                    f"{self.options.tolerance} in {count[0]} iterations (info {info})"
                 )
-            entry = self._implicit_amg[phase] = [ml.aspreconditioner(cycle="V"), None, 0]
-        return entry[0]
+        return out
 
     def reset_preconditioners(self) -> None:
         """Rebuild every reusable preconditioner at the next solve (after a checkpoint)."""
         self.pressure.force_rebuild = True
-        self._implicit_amg.clear()
 
     def _ghost_coupling(self, hood: Neighbourhood) -> sp.csr_matrix:
         """coef w_ig over fluid rows and ghost columns (the ghost part of the Laplacian)."""
@@ -499,6 +481,9 @@ class Stepper:
                 new.v = v_star - dt * gy
             new.x, new.y, new.p, new.q = x, y, p, q
             new.ppe_iterations, new.ppe_residual = its, res
+            self.ppe_totals[0] += 1
+            self.ppe_totals[1] += its
+            self.ppe_totals[2] = max(self.ppe_totals[2], res)
         if sc.energy:
             g = s.ghosts
             new.T = self.diffuse(

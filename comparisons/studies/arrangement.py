@@ -25,7 +25,9 @@ from mps.io import KIND_FLUID, read_run
 from mps.scene import Scene, load_scene
 
 FIGURE_TIMES = (0.0025, 0.005)
-METHOD = "shepard-mps"  # the interpolation every mismatch of this study uses
+# The interpolation every mismatch of this study uses: linear (Delaunay) has the lowest
+# own error of the three (reports/interpolation_floor.csv), so it resolves the smallest mismatch.
+METHOD = "linear"
 REFERENCE_SOLVERS = ("projection", "fipy", "pypde")
 
 
@@ -115,9 +117,10 @@ def figure_arrangements(runs: dict[str, xr.Dataset], out: Path, command: str) ->
     for ax, (label, ds) in zip(axes, runs.items()):
         x, y, T = _particles_at(ds, 0.0)
         hot = T >= 0.5
-        ax.scatter(x[~hot], y[~hot], s=2.0, c="white", edgecolors="0.3", linewidths=0.3)
-        ax.scatter(x[hot], y[hot], s=2.0, c="0.45", edgecolors="0.2", linewidths=0.3)
-        ax.set_title(f"{label}: {hot.sum()} of {x.size} particles with T >= 0.5 (grey)")
+        size = 4000.0 / x.size  # marker area shrinks with the particle count
+        ax.scatter(x[~hot], y[~hot], s=size, c="white", edgecolors="0.25", linewidths=0.4)
+        ax.scatter(x[hot], y[hot], s=size, c="0.5", edgecolors="0.15", linewidths=0.4)
+        ax.set_title(f"{label}: {hot.sum()} of {x.size} with T >= 0.5 (grey)", fontsize=10)
         ax.set_aspect("equal")
         ax.set_xlim(0, 1)
         ax.set_ylim(0, 1)

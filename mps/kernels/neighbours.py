@@ -89,8 +89,24 @@ def _count_row(px, py, self_index, x, y, r2max, start, order, x0, y0, cell, ncx,
 
 @nb.njit(cache=True)
 def _fill_row(
-    px, py, self_index, x, y, r2max, start, order, x0, y0, cell, ncx, ncy, jmax, reach, out_j,
-    out_d, a,
+    px,
+    py,
+    self_index,
+    x,
+    y,
+    r2max,
+    start,
+    order,
+    x0,
+    y0,
+    cell,
+    ncx,
+    ncy,
+    jmax,
+    reach,
+    out_j,
+    out_d,
+    a,
 ):
     cx, cy = _cell_index(px, py, x0, y0, cell, ncx, ncy)
     m = a
@@ -121,7 +137,20 @@ def _search(qx, qy, self_offset, x, y, radius, start, order, x0, y0, cell, ncx, 
     counts = np.empty(nq, dtype=np.int64)
     for i in nb.prange(nq):
         counts[i] = _count_row(
-            qx[i], qy[i], i + self_offset, xs, ys, r2, start, order, x0, y0, cell, ncx, ncy, jmax,
+            qx[i],
+            qy[i],
+            i + self_offset,
+            xs,
+            ys,
+            r2,
+            start,
+            order,
+            x0,
+            y0,
+            cell,
+            ncx,
+            ncy,
+            jmax,
             reach,
         )
     offsets = np.zeros(nq + 1, dtype=np.int32)

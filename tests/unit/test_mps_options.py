@@ -67,8 +67,3 @@ def test_missing_or_unfitting_arrangement_file(tmp_path: Path):
     junk.write_text("not netcdf")
     with pytest.raises(OptionsError, match="arrangement"):
         resolve(scene, MPSOptions(arrangement=str(junk)))
-
-
-def test_relaxed_is_not_available_yet():
-    with pytest.raises(OptionsError, match="relaxed"):
-        resolve(load_scene("hot_blob"), MPSOptions(arrangement="relaxed"))

@@ -1,0 +1,625 @@
+"""Convergence of MPS over particle counts on `hot_blob` (issue 7, must 1).
+
+MPS runs at several particle counts N (spacing l0 = 1/sqrt(N) on the unit
+square) for arrangements (a) relaxed, (b) lattice and a jittered lattice, and
+the grid references at several cells per side, all measured against the
+grid-converged reference (`reference.converged`, shared with the arrangement
+study) at t = 0.0025 and 0.005. The observed order is the least-squares slope
+of log(error) against log(l0) (and against log N), with its standard error.
+
+Errors of particle runs: `comparisons.metrics.mismatch_over_time` with the
+"linear" interpolation (Delaunay, piecewise linear) onto the reference's own
+cell centres: its floor (own error on the analytic hot_blob field) is 1.5 to
+7 times lower than that of "shepard-mps" at N = 2,500 to 40,000, so more of
+the MPS error is resolved; the shepard-mps value is in the table as well.
+Points within FLOOR_MARGIN of the floor are left out of the fit.
+Errors of grid runs: the run's T, brought to the reference's cells by the
+same cubic restriction the reference uses for its own levels when the run is
+finer, then `comparisons.metrics.field_mismatch`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+from comparisons import metrics
+from comparisons.executor import is_failure, run_specs
+from comparisons.store import RunSpec, RunStore
+from comparisons.studies.arrangement import (
+    FIGURE_TIMES,
+    StudyResult,
+    _write_csv,
+    converged_reference,
+    study_scene,
+)
+from mps.io import read_run
+from mps.scene import Scene
+
+METHOD = "linear"  # the interpolation of every error of this study (lowest floor, see above)
+OTHER_METHOD = "shepard-mps"  # also tabulated
+OUTPUT_STEP = 0.0005  # the arrangement study's snapshots: its runs are reused here
+QUICK_LEVELS = (50, 100, 200)
+FULL_LEVELS = (200, 400, 800)
+# A point whose error is below FLOOR_MARGIN times the interpolation floor is not resolved
+# by the measurement (the floor is the interpolator's own error), so it is left out of a fit.
+FLOOR_MARGIN = 2.0
+ERROR_TIMES = FIGURE_TIMES  # (0.0025, 0.005)
+
+
+class StudyError(ValueError):
+    """Bad input to a study helper: the message names the argument and what is allowed."""
+
+
+@dataclass(frozen=True)
+class StudyRun:
+    """One run of a study with what the figures need to place it."""
+
+    label: str
+    spec: RunSpec
+    solver: str
+    arrangement: str = ""  # MPS only
+    particles: int = 0  # MPS only
+    grid: int = 0  # grid solvers only
+    variant: str = ""  # an option variant (Pareto), "" for the default options
+
+    @property
+    def resolution(self) -> float:
+        """Points per unit length: 1/l0 = sqrt(N) for MPS, cells per side for a grid."""
+        return math.sqrt(self.particles) if self.solver == "mps" else float(self.grid)
+
+
+@dataclass(frozen=True)
+class ConvergencePlan:
+    counts: tuple[int, ...]
+    arrangements: tuple[str, ...]  # requested; (a) relaxed only where available
+    references: tuple[tuple[str, int], ...]
+    converged_levels: tuple[int, int, int]
+    output_step: float = OUTPUT_STEP
+
+
+def plan(quick: bool) -> ConvergencePlan:
+    if quick:
+        # projection at 200 is the quick reference's finest level itself, so it is not a
+        # reference run here; fipy/pypde 100 are shared with the quick arrangement study.
+        return ConvergencePlan(
+            counts=(625, 2500, 10000),
+            arrangements=("relaxed", "lattice", "jitter"),
+            references=(("projection", 50), ("projection", 100), ("fipy", 100), ("pypde", 100)),
+            converged_levels=QUICK_LEVELS,
+        )
+    return ConvergencePlan(
+        counts=(625, 2500, 10000, 40000, 160000),
+        arrangements=("relaxed", "lattice", "jitter"),
+        references=tuple(
+            [("projection", n) for n in (50, 100, 200, 400)]
+            + [(s, n) for s in ("fipy", "pypde") for n in (50, 100, 200)]
+        ),
+        converged_levels=FULL_LEVELS,
+    )
+
+
+ARRANGEMENT_NAMES = {"relaxed": "(a) relaxed", "lattice": "(b) lattice", "jitter": "jitter 0.1"}
+
+
+def mps_options(particles: int, arrangement: str, **changes: Any) -> dict[str, Any]:
+    from mps.options import MPSOptions
+
+    return MPSOptions.from_dict(
+        {"particles": particles, "arrangement": arrangement, **changes}
+    ).to_dict()
+
+
+def mps_run(
+    scene: Scene, particles: int, arrangement: str, variant: str = "", **changes: Any
+) -> StudyRun:
+    name = ARRANGEMENT_NAMES.get(arrangement, arrangement)
+    label = f"MPS {name} N={particles}" + (f" {variant}" if variant else "")
+    spec = RunSpec("mps", scene, mps_options(particles, arrangement, **changes), label=label)
+    return StudyRun(label, spec, "mps", arrangement, particles, variant=variant)
+
+
+def grid_run(scene: Scene, solver: str, n: int) -> StudyRun:
+    label = f"{solver} {n}"
+    return StudyRun(label, RunSpec(solver, scene, {"grid": n}, label=solver), solver, grid=n)
+
+
+def relaxed_missing(counts: tuple[int, ...]) -> list[int]:
+    """Counts for which the relaxed arrangement (a) is not available (not made here)."""
+    from mps.relaxed import relaxed_available
+
+    return [n for n in counts if not relaxed_available(n)]
+
+
+def convergence_runs(p: ConvergencePlan, scene: Scene) -> list[StudyRun]:
+    missing = set(relaxed_missing(p.counts))
+    runs = []
+    for n in p.counts:
+        for arrangement in p.arrangements:
+            if arrangement == "relaxed" and n in missing:
+                continue  # the jittered lattice stands in for it (said in the markdown)
+            runs.append(mps_run(scene, n, arrangement))
+    runs += [grid_run(scene, solver, n) for solver, n in p.references]
+    return runs
+
+
+def execute(
+    runs: list[StudyRun], store: RunStore, scheduler: str | None, progress: bool
+) -> dict[str, Path]:
+    paths = run_specs([r.spec for r in runs], store=store, scheduler=scheduler, progress=progress)
+    return {r.label: Path(p) for r, p in zip(runs, paths)}
+
+
+# --------------------------------------------------------------------------- errors
+
+
+def grid_error(run: xr.Dataset, reference: xr.Dataset, time: float) -> dict[str, Any]:
+    """RMS/max error of T of a grid run against the converged reference at `time`."""
+    from comparisons.interpolate import time_index
+    from reference.converged import restrict
+
+    k = time_index(run["time"].values, float(time), "time")
+    T = run["T"].isel(time=k)
+    if run["x"].size > reference["x"].size:
+        # Finer than the reference's cells: the reference's own cubic restriction, so the
+        # comparison does not add the error of interpolating the (coarser) reference.
+        values = restrict(
+            T.values,
+            run["x"].values,
+            run["y"].values,
+            reference["x"].values,
+            reference["y"].values,
+        )
+        T = xr.DataArray(values, dims=("y", "x"), coords={"x": reference["x"], "y": reference["y"]})
+    return metrics.field_mismatch(T, reference, time)
+
+
+def particle_errors(run: xr.Dataset, reference: xr.Dataset, method: str = METHOD) -> xr.Dataset:
+    """mismatch_over_time at the error times, on the reference's own cells."""
+    return metrics.mismatch_over_time(run, reference, method, times=ERROR_TIMES)
+
+
+def error_rows(
+    runs: list[StudyRun], datasets: dict[str, xr.Dataset], reference: xr.Dataset
+) -> list[dict[str, Any]]:
+    """One row per run and error time: error (METHOD), floor, other-method error, wall time."""
+    rows = []
+    reference_error = {
+        float(t): float(e)
+        for t, e in zip(reference["time"].values, reference["T_error_rms"].values)
+    }
+    for r in runs:
+        ds = datasets.get(r.label)
+        if ds is None:
+            continue
+        wall = float(ds.attrs.get("run_wall_time", math.nan))
+        if r.solver == "mps":
+            main = particle_errors(ds, reference, METHOD)
+            other = particle_errors(ds, reference, OTHER_METHOD)
+            floor = float(main.attrs["interpolation_floor_rms"])
+            for t in ERROR_TIMES:
+                rows.append(
+                    _row(
+                        r,
+                        t,
+                        float(main["rms_T"].sel(time=t)),
+                        float(main["max_T"].sel(time=t)),
+                        floor,
+                        wall,
+                        ds,
+                        reference_error,
+                        other=float(other["rms_T"].sel(time=t)),
+                    )
+                )
+        else:
+            for t in ERROR_TIMES:
+                e = grid_error(ds, reference, t)
+                rows.append(_row(r, t, e["rms_T"], e["max_T"], 0.0, wall, ds, reference_error))
+    return rows
+
+
+def _row(
+    r: StudyRun,
+    t: float,
+    rms: float,
+    max_: float,
+    floor: float,
+    wall: float,
+    ds: xr.Dataset,
+    reference_error: dict[float, float],
+    other: float = math.nan,
+) -> dict[str, Any]:
+    ref_err = min(reference_error.items(), key=lambda kv: abs(kv[0] - t))[1]
+    return {
+        "run": r.label,
+        "solver": r.solver,
+        "arrangement": r.arrangement,
+        "variant": r.variant,
+        "particles": r.particles,
+        "grid": r.grid,
+        "l0": 1.0 / r.resolution,
+        "time": float(t),
+        "rms_T": rms,
+        "max_T": max_,
+        f"rms_T_{OTHER_METHOD}": other,
+        "interpolation_floor_rms": floor,
+        "resolved": bool(rms > FLOOR_MARGIN * floor and rms > FLOOR_MARGIN * ref_err),
+        "reference_error_rms": ref_err,
+        "wall_time": wall,
+        "steps": int(ds.attrs.get("steps", 0) or 0),
+        "wall_time_solve": float(ds.attrs.get("wall_time_solve", math.nan)),
+    }
+
+
+# --------------------------------------------------------------------------- order fit
+
+
+@dataclass(frozen=True)
+class OrderFit:
+    """log(error) = intercept + slope log(x) by least squares; stderr of the slope."""
+
+    slope: float
+    stderr: float
+    intercept: float
+    points: int
+    x: tuple[float, ...] = field(default_factory=tuple)
+
+    def predict(self, x: float) -> float:
+        return math.exp(self.intercept + self.slope * math.log(x))
+
+    def solve(self, error: float) -> float:
+        """The x at which the fitted error equals `error`."""
+        if self.slope == 0.0 or not math.isfinite(self.slope):
+            return math.nan
+        return math.exp((math.log(error) - self.intercept) / self.slope)
+
+
+def fit_order(x: Any, error: Any) -> OrderFit:
+    """Least-squares fit of log(error) against log(x).
+
+    With x = l0 the slope is the observed order p (error ~ l0^p); with x = N it
+    is -p/2 in 2-D. The standard error needs at least three points (nan with two).
+    """
+    from scipy.stats import linregress
+
+    x = np.asarray(x, dtype=np.float64)
+    error = np.asarray(error, dtype=np.float64)
+    if x.shape != error.shape or x.ndim != 1:
+        raise StudyError(f"x, error: shapes {x.shape}, {error.shape}; must be equal 1-d")
+    if x.size < 2:
+        raise StudyError(f"x: {x.size} points; a fit needs at least 2")
+    if np.any(x <= 0.0) or np.any(error <= 0.0):
+        raise StudyError("x, error: must be > 0 (a log-log fit)")
+    if np.unique(x).size < 2:
+        raise StudyError("x: needs at least two distinct values")
+    lx, le = np.log(x), np.log(error)
+    if x.size == 2:
+        slope = float((le[1] - le[0]) / (lx[1] - lx[0]))
+        return OrderFit(slope, math.nan, float(le[0] - slope * lx[0]), 2, tuple(x))
+    fit = linregress(lx, le)
+    return OrderFit(float(fit.slope), float(fit.stderr), float(fit.intercept), x.size, tuple(x))
+
+
+def orders(rows: list[dict[str, Any]]) -> dict[tuple[str, float], dict[str, Any]]:
+    """Observed order per MPS arrangement (default options) and per grid solver, per time."""
+    out: dict[tuple[str, float], dict[str, Any]] = {}
+    groups: dict[tuple[str, float], list[dict[str, Any]]] = {}
+    for row in rows:
+        if row["variant"]:
+            continue
+        name = f"MPS {ARRANGEMENT_NAMES.get(row['arrangement'], row['arrangement'])}"
+        key = (name if row["solver"] == "mps" else row["solver"], row["time"])
+        groups.setdefault(key, []).append(row)
+    for key, group in groups.items():
+        used = [g for g in group if g["resolved"]]
+        entry: dict[str, Any] = {
+            "used": [g["run"] for g in used],
+            "left_out": [g["run"] for g in group if not g["resolved"]],
+        }
+        if len({g["l0"] for g in used}) >= 2:
+            entry["l0"] = fit_order([g["l0"] for g in used], [g["rms_T"] for g in used])
+            if group[0]["solver"] == "mps":
+                entry["N"] = fit_order([g["particles"] for g in used], [g["rms_T"] for g in used])
+        out[key] = entry
+    return out
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def _series(rows: list[dict[str, Any]], t: float) -> dict[str, list[dict[str, Any]]]:
+    out: dict[str, list[dict[str, Any]]] = {}
+    for row in rows:
+        if row["variant"] or abs(row["time"] - t) > 1e-12:
+            continue
+        name = (
+            f"MPS {ARRANGEMENT_NAMES.get(row['arrangement'], row['arrangement'])}"
+            if row["solver"] == "mps"
+            else row["solver"]
+        )
+        out.setdefault(name, []).append(row)
+    for group in out.values():
+        group.sort(key=lambda g: g["l0"], reverse=True)
+    return out
+
+
+def figure_error_vs_n(rows: list[dict[str, Any]], out: Path, command: str) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(ERROR_TIMES), figsize=(11, 4.4), constrained_layout=True)
+    for ax, t in zip(np.atleast_1d(axes), ERROR_TIMES):
+        series = _series(rows, t)
+        floor_pts: dict[int, float] = {}
+        for name, group in series.items():
+            if not name.startswith("MPS"):
+                continue
+            n = [g["particles"] for g in group]
+            ax.plot(n, [g["rms_T"] for g in group], marker="o", label=name)
+            floor_pts.update({g["particles"]: g["interpolation_floor_rms"] for g in group})
+        if floor_pts:
+            ns = sorted(floor_pts)
+            ax.plot(
+                ns, [floor_pts[n] for n in ns], "k:", lw=1, label=f"interpolation floor ({METHOD})"
+            )
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("fluid particles N")
+        ax.set_ylabel("RMS error of T vs converged reference (nondimensional)")
+        ax.set_title(f"t = {t:g}", fontsize=9)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"MPS error against particle count. Regenerate: {command}", fontsize=8)
+    fig.savefig(out, dpi=130)
+    plt.close(fig)
+    return out
+
+
+def figure_error_vs_spacing(
+    rows: list[dict[str, Any]], reference_error: dict[float, float], out: Path, command: str
+) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(ERROR_TIMES), figsize=(11, 4.6), constrained_layout=True)
+    for ax, t in zip(np.atleast_1d(axes), ERROR_TIMES):
+        series = _series(rows, t)
+        floor_pts: dict[float, float] = {}
+        for name, group in series.items():
+            h = [g["l0"] for g in group]
+            style = "-o" if name.startswith("MPS") else "--s"
+            ax.plot(h, [g["rms_T"] for g in group], style, ms=4, label=name)
+            if name.startswith("MPS"):
+                floor_pts.update({g["l0"]: g["interpolation_floor_rms"] for g in group})
+        if floor_pts:
+            hs = sorted(floor_pts)
+            ax.plot(
+                hs, [floor_pts[h] for h in hs], "k:", lw=1, label=f"interpolation floor ({METHOD})"
+            )
+        ref = min(reference_error.items(), key=lambda kv: abs(kv[0] - t))[1]
+        if ref > 0.0:
+            ax.axhline(ref, color="0.6", lw=1, ls="-.", label="converged reference's own error")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.invert_xaxis()
+        ax.set_xlabel("l0 (MPS) or cell size 1/(cells per side) (grids) (nondimensional)")
+        ax.set_ylabel("RMS error of T vs converged reference (nondimensional)")
+        ax.set_title(f"t = {t:g}", fontsize=9)
+        ax.legend(fontsize=7)
+    fig.suptitle(
+        f"Error against spacing, MPS and grid references. Regenerate: {command}", fontsize=8
+    )
+    fig.savefig(out, dpi=130)
+    plt.close(fig)
+    return out
+
+
+# --------------------------------------------------------------------------- the study
+
+
+@dataclass
+class ConvergenceData:
+    """The runs, their errors and fits, shared with the Pareto study."""
+
+    plan: ConvergencePlan
+    runs: list[StudyRun]
+    paths: dict[str, Path]
+    datasets: dict[str, xr.Dataset]
+    failed: dict[str, Path]
+    reference_path: Path
+    reference: xr.Dataset
+    rows: list[dict[str, Any]]
+    orders: dict[tuple[str, float], dict[str, Any]]
+    relaxed_missing: list[int]
+
+    @property
+    def reference_error(self) -> dict[float, float]:
+        return {
+            float(t): float(e)
+            for t, e in zip(self.reference["time"].values, self.reference["T_error_rms"].values)
+        }
+
+
+def collect(
+    runs: list[StudyRun],
+    p: ConvergencePlan,
+    store: RunStore,
+    scheduler: str | None,
+    progress: bool,
+) -> ConvergenceData:
+    from reference.converged import load_converged_reference
+
+    paths = execute(runs, store, scheduler, progress)
+    failed = {label: path for label, path in paths.items() if is_failure(path)}
+    datasets = {label: read_run(path) for label, path in paths.items() if label not in failed}
+    reference_path = converged_reference(p.converged_levels, store.root, progress)
+    if reference_path is None:
+        raise StudyError("the grid-converged reference (reference.converged) is not available")
+    reference = load_converged_reference(reference_path)
+    rows = error_rows(runs, datasets, reference)
+    return ConvergenceData(
+        p,
+        runs,
+        paths,
+        datasets,
+        failed,
+        reference_path,
+        reference,
+        rows,
+        orders(rows),
+        relaxed_missing(p.counts),
+    )
+
+
+def run_study(
+    *,
+    quick: bool = False,
+    scheduler: str | None = None,
+    progress: bool = True,
+    out_dir: Path = Path("reports"),
+    store: RunStore | None = None,
+) -> StudyResult:
+    p = plan(quick)
+    store = store or RunStore()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    command = "mpsbench study convergence" + (" --quick" if quick else "")
+    scene = study_scene(p.output_step)
+    data = collect(convergence_runs(p, scene), p, store, scheduler, progress)
+    figures = [
+        figure_error_vs_n(data.rows, out_dir / "fig_convergence_error_vs_n.png", command),
+        figure_error_vs_spacing(
+            data.rows,
+            data.reference_error,
+            out_dir / "fig_convergence_error_vs_spacing.png",
+            command,
+        ),
+    ]
+    table = out_dir / "convergence_errors.csv"
+    _write_csv(table, data.rows)
+    order_table = out_dir / "convergence_orders.csv"
+    _write_csv(order_table, order_rows(data.orders))
+    markdown = _markdown(data, command)
+    numbers = {
+        "orders": {
+            f"{k[0]} t={k[1]:g}": (v["l0"].slope, v["l0"].stderr)
+            for k, v in data.orders.items()
+            if "l0" in v
+        },
+        "failed": {k: str(v) for k, v in data.failed.items()},
+        "total_wall_time": sum(r["wall_time"] for r in data.rows if r["time"] == ERROR_TIMES[0]),
+    }
+    return StudyResult("convergence", markdown, figures, [table, order_table], numbers)
+
+
+def order_rows(fits: dict[tuple[str, float], dict[str, Any]]) -> list[dict[str, Any]]:
+    rows = []
+    for (name, t), entry in sorted(fits.items()):
+        fit = entry.get("l0")
+        rows.append(
+            {
+                "series": name,
+                "time": t,
+                "order_in_l0": fit.slope if fit else math.nan,
+                "order_stderr": fit.stderr if fit else math.nan,
+                "slope_in_N": entry["N"].slope if "N" in entry else math.nan,
+                "points": fit.points if fit else 0,
+                "left_out": "; ".join(entry["left_out"]),
+            }
+        )
+    return rows
+
+
+def failure_lines(failed: dict[str, Path]) -> list[str]:
+    import json
+
+    lines = []
+    for label, path in failed.items():
+        try:
+            error = json.loads(Path(path).read_text()).get("error", "")
+        except (OSError, ValueError):
+            error = "(record unreadable)"
+        lines.append(f"- {label}: {error} (record `{path}`)")
+    return lines
+
+
+def _fmt_fit(fit: OrderFit | None) -> str:
+    if fit is None:
+        return "not enough resolved points"
+    se = "n/a (2 points)" if math.isnan(fit.stderr) else f"{fit.stderr:.2f}"
+    return f"{fit.slope:.2f} ± {se}"
+
+
+def _markdown(data: ConvergenceData, command: str) -> str:
+    p = data.plan
+    levels = " / ".join(map(str, p.converged_levels))
+    ref_err = data.reference_error
+    lines = [
+        "## Convergence over particle counts (hot_blob)",
+        "",
+        f"MPS at N = {', '.join(f'{n:,}' for n in p.counts)} against the grid-converged "
+        f"reference (projection on {levels} cells per side, finest level on the "
+        f"{p.converged_levels[0]} x {p.converged_levels[0]} cells; its own estimated RMS error "
+        + ", ".join(f"{ref_err.get(t, math.nan):.1e} at t = {t:g}" for t in ERROR_TIMES)
+        + f"). Particle values are interpolated ({METHOD}) onto the reference's cells; the "
+        f"interpolation floor is that method's own error on the initial field at each N. "
+        f"Points within {FLOOR_MARGIN:g}x the floor or the reference's own error are not "
+        "resolved and are left out of the fits.",
+        "",
+    ]
+    if data.relaxed_missing:
+        missing = ", ".join(f"{n:,}" for n in data.relaxed_missing)
+        lines += [
+            f"Note: the relaxed arrangement (a) is not available for N = {missing}; those "
+            "counts have only the lattice (b) and the jittered lattice (0.1 l0), which stands "
+            "in for a disordered start.",
+            "",
+        ]
+    if any(r.grid == p.converged_levels[1] and r.solver == "projection" for r in data.runs):
+        lines += [
+            "Note: projection runs on the reference's own levels differ from it by the level "
+            "differences only (the reference is their finest level), an underestimate of their "
+            "error by a factor of about 1 - 2^-p.",
+            "",
+        ]
+    lines += [
+        "Observed order p (error ~ l0^p, least squares on log-log, ± standard error of the slope):",
+        "",
+        "| series | t | order in l0 | slope in N | points | left out |",
+        "|---|---|---|---|---|---|",
+    ]
+    for (name, t), entry in sorted(data.orders.items()):
+        slope_n = f"{entry['N'].slope:.2f}" if "N" in entry else "-"
+        fit = entry.get("l0")
+        lines.append(
+            f"| {name} | {t:g} | {_fmt_fit(fit)} | {slope_n} | {fit.points if fit else 0} | "
+            f"{len(entry['left_out'])} |"
+        )
+    lines += [
+        "",
+        f"Errors (RMS of T; {METHOD} and {OTHER_METHOD} interpolation for MPS) and wall times:",
+        "",
+        f"| run | t | RMS error ({METHOD}) | RMS ({OTHER_METHOD}) | floor | resolved | wall s |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in data.rows:
+        other = f"{r[f'rms_T_{OTHER_METHOD}']:.2e}" if r["solver"] == "mps" else "-"
+        floor = f"{r['interpolation_floor_rms']:.1e}" if r["solver"] == "mps" else "-"
+        lines.append(
+            f"| {r['run']} | {r['time']:g} | {r['rms_T']:.2e} | {other} | {floor} | "
+            f"{'yes' if r['resolved'] else 'no'} | {r['wall_time']:.1f} |"
+        )
+    total = sum(r["wall_time"] for r in data.rows if r["time"] == ERROR_TIMES[0])
+    lines += ["", f"Sum of the runs' wall times: {total:.0f} s (runs reused from `runs/`).", ""]
+    if data.failed:
+        lines += ["Runs that failed:", "", *failure_lines(data.failed), ""]
+    lines += [
+        "![Error against N](fig_convergence_error_vs_n.png)",
+        "",
+        "![Error against spacing](fig_convergence_error_vs_spacing.png)",
+        "",
+        f"Tables: `convergence_errors.csv`, `convergence_orders.csv`. Regenerate: `{command}`.",
+        "",
+    ]
+    return "\n".join(lines)

@@ -1,0 +1,308 @@
+"""Run time against error on `hot_blob` (issue 7, must 2).
+
+Every run of the convergence study plus MPS option variants (Courant number,
+explicit viscosity and diffusion, r_e), each as (wall time, RMS error of T at
+t = 0.005 against the grid-converged reference). The Pareto front is the set
+of runs no other run beats on both time and error. The study answers: what N
+and how much time does MPS need to match the error of FiPy at 200 x 200, and
+how does that compare with FiPy's own time? Where no MPS run reaches it, the
+answer is extrapolated from the fitted order and a fitted wall-time law
+(labelled as an extrapolation).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from comparisons.store import RunStore
+from comparisons.studies import convergence as conv
+from comparisons.studies.arrangement import StudyResult, _write_csv, study_scene
+from mps.options import PPE_SOURCES
+
+ANSWER_TIME = 0.005  # the seed's end time: the error the Pareto chart uses
+FIPY_GRID = 200
+VARIANT_N = 2500
+
+
+@dataclass(frozen=True)
+class Variant:
+    name: str
+    changes: dict[str, Any]
+
+
+def variants(quick: bool) -> list[Variant]:
+    """MPS option variants, each one change from the defaults (at N = VARIANT_N, lattice)."""
+    out = [
+        Variant("courant 0.1", {"courant": 0.1}),
+        Variant("courant 0.4", {"courant": 0.4}),
+        Variant("viscosity explicit", {"viscosity": "explicit"}),
+        Variant("re_laplacian 3.1", {"re_laplacian": 3.1}),
+    ]
+    if not quick:
+        out += [
+            Variant("courant 0.05", {"courant": 0.05}),
+            Variant("courant 0.8", {"courant": 0.8}),
+            Variant("diffusion explicit", {"diffusion": "explicit"}),
+            Variant("re_laplacian 2.1", {"re_laplacian": 2.1}),
+            Variant("re_gradient 3.1", {"re_gradient": 3.1}),
+            Variant("linear_solver direct", {"linear_solver": "direct"}),
+        ]
+    return out
+
+
+def variant_counts(quick: bool) -> tuple[int, ...]:
+    return (VARIANT_N,) if quick else (VARIANT_N, 10000)
+
+
+def pareto_front(times: Any, errors: Any) -> list[int]:
+    """Indices of the points no other point beats on both (lower time and lower error).
+
+    A point is dominated when another is no worse on both and better on one.
+    Non-finite points are never on the front. Returned in order of increasing time.
+    """
+    t = np.asarray(times, dtype=np.float64)
+    e = np.asarray(errors, dtype=np.float64)
+    if t.shape != e.shape or t.ndim != 1:
+        raise conv.StudyError(f"times, errors: shapes {t.shape}, {e.shape}; must be equal 1-d")
+    finite = np.flatnonzero(np.isfinite(t) & np.isfinite(e))
+    order = finite[np.lexsort((e[finite], t[finite]))]  # by time, ties by error
+    front: list[int] = []
+    best = math.inf
+    for i in order:
+        if e[i] < best:
+            front.append(int(i))
+            best = e[i]
+    return front
+
+
+def answer(rows: list[dict[str, Any]], fits: dict, target_row: dict[str, Any] | None) -> dict:
+    """The N and wall time MPS needs to match `target_row`'s error, per arrangement."""
+    out: dict[str, Any] = {"target": target_row, "arrangements": {}}
+    if target_row is None:
+        return out
+    # Below the converged reference's own error the measured error is not resolved: the
+    # target is then that error estimate (a bound, stated in the markdown), never less.
+    target = max(target_row["rms_T"], target_row["reference_error_rms"])
+    out["target_error"] = target
+    out["target_resolved"] = target_row["resolved"]
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        if r["solver"] == "mps" and not r["variant"]:
+            groups.setdefault(r["arrangement"], []).append(r)
+    for arrangement, group in groups.items():
+        name = f"MPS {conv.ARRANGEMENT_NAMES.get(arrangement, arrangement)}"
+        reached = sorted((r for r in group if r["rms_T"] <= target), key=lambda r: r["wall_time"])
+        entry: dict[str, Any] = {"name": name}
+        if reached:
+            entry.update(kind="measured", particles=reached[0]["particles"])
+            entry["wall_time"] = reached[0]["wall_time"]
+        else:
+            fit = fits.get((name, ANSWER_TIME), {}).get("N")
+            good = [r for r in group if math.isfinite(r["wall_time"]) and r["wall_time"] > 0]
+            if fit is not None and fit.slope < 0.0 and len(good) >= 2:
+                n_needed = fit.solve(target)
+                cost = conv.fit_order(
+                    [r["particles"] for r in good], [r["wall_time"] for r in good]
+                )
+                entry.update(
+                    kind="extrapolated",
+                    particles=n_needed,
+                    wall_time=cost.predict(n_needed),
+                    error_slope=fit.slope,
+                    time_slope=cost.slope,
+                    largest_n=max(r["particles"] for r in group),
+                    best_error=min(r["rms_T"] for r in group),
+                )
+            else:
+                entry.update(
+                    kind="none",
+                    best_error=min(r["rms_T"] for r in group),
+                    reason="the error does not decrease with N in these runs (no order to "
+                    "extrapolate from)",
+                )
+        out["arrangements"][arrangement] = entry
+    return out
+
+
+def figure_pareto(
+    rows: list[dict[str, Any]], front: list[int], out: Path, command: str, target: float | None
+) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8.5, 5.5), constrained_layout=True)
+    groups: dict[str, list[int]] = {}
+    for i, r in enumerate(rows):
+        if r["solver"] == "mps":
+            key = "MPS option variants" if r["variant"] else f"MPS {r['arrangement']}"
+        else:
+            key = r["solver"]
+        groups.setdefault(key, []).append(i)
+    markers = iter("osD^v<>phX*")
+    for key, idx in groups.items():
+        ax.scatter(
+            [rows[i]["wall_time"] for i in idx],
+            [rows[i]["rms_T"] for i in idx],
+            marker=next(markers, "o"),
+            s=30,
+            label=key,
+        )
+    for r in rows:
+        tag = r["variant"] or (f"N={r['particles']}" if r["solver"] == "mps" else f"{r['grid']}")
+        ax.annotate(
+            tag, (r["wall_time"], r["rms_T"]), fontsize=6, xytext=(3, 3), textcoords="offset points"
+        )
+    ft = [rows[i]["wall_time"] for i in front]
+    fe = [rows[i]["rms_T"] for i in front]
+    ax.step(ft, fe, where="post", color="k", lw=1.2, label="Pareto front")
+    ax.scatter(ft, fe, facecolors="none", edgecolors="k", s=90, lw=1.2)
+    if target is not None:
+        ax.axhline(target, color="0.5", ls=":", lw=1, label="target: FiPy 200 x 200 error")
+    ref = [r["reference_error_rms"] for r in rows if r.get("reference_error_rms", 0.0) > 0.0]
+    if ref:
+        ax.axhline(ref[0], color="0.7", ls="-.", lw=1, label="converged reference's own error")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("wall time of the run (s)")
+    ax.set_ylabel(f"RMS error of T at t = {ANSWER_TIME:g} (nondimensional)")
+    ax.legend(fontsize=7)
+    ax.set_title(f"Run time against error, hot_blob. Regenerate: {command}", fontsize=8)
+    fig.savefig(out, dpi=130)
+    plt.close(fig)
+    return out
+
+
+def run_study(
+    *,
+    quick: bool = False,
+    scheduler: str | None = None,
+    progress: bool = True,
+    out_dir: Path = Path("reports"),
+    store: RunStore | None = None,
+) -> StudyResult:
+    p = conv.plan(quick)
+    store = store or RunStore()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    command = "mpsbench study pareto" + (" --quick" if quick else "")
+    scene = study_scene(p.output_step)
+    runs = conv.convergence_runs(p, scene)
+    if not any(r.solver == "fipy" and r.grid == FIPY_GRID for r in runs):
+        runs.append(conv.grid_run(scene, "fipy", FIPY_GRID))
+    for n in variant_counts(quick):
+        for v in variants(quick):
+            runs.append(conv.mps_run(scene, n, "lattice", v.name, **v.changes))
+    data = conv.collect(runs, p, store, scheduler, progress)
+    rows = [r for r in data.rows if abs(r["time"] - ANSWER_TIME) < 1e-12]
+    front = pareto_front([r["wall_time"] for r in rows], [r["rms_T"] for r in rows])
+    target_row = next(
+        (r for r in rows if r["solver"] == "fipy" and r["grid"] == FIPY_GRID and not r["variant"]),
+        None,
+    )
+    result = answer(rows, data.orders, target_row)
+    figure = figure_pareto(
+        rows, front, out_dir / "fig_pareto.png", command, result.get("target_error")
+    )
+    table = out_dir / "pareto_runs.csv"
+    _write_csv(table, [{**r, "on_front": i in front} for i, r in enumerate(rows)])
+    front_table = out_dir / "pareto_front.csv"
+    _write_csv(front_table, [rows[i] for i in front])
+    markdown = _markdown(rows, front, result, data, command, quick)
+    numbers = {"front": [rows[i]["run"] for i in front], "answer": result}
+    return StudyResult("pareto", markdown, [figure], [table, front_table], numbers)
+
+
+def _answer_lines(result: dict) -> list[str]:
+    target = result["target"]
+    if target is None:
+        return [f"- FiPy {FIPY_GRID} x {FIPY_GRID} did not finish: no target error to match."]
+    lines = [
+        f"- Target: FiPy at {FIPY_GRID} x {FIPY_GRID} has RMS error {target['rms_T']:.2e} at "
+        f"t = {ANSWER_TIME:g} against the converged reference and took "
+        f"{target['wall_time']:.1f} s."
+    ]
+    if not result["target_resolved"]:
+        lines.append(
+            f"  That is not above {conv.FLOOR_MARGIN:g}x the converged reference's own "
+            f"estimated error ({target['reference_error_rms']:.1e}), so FiPy's error is not "
+            f"resolved by this reference; the target used is {result['target_error']:.1e} "
+            "(the larger of the two), a bound that favours MPS."
+        )
+    fipy_time = target["wall_time"]
+    for entry in result["arrangements"].values():
+        if entry["kind"] == "measured":
+            lines.append(
+                f"- {entry['name']}: matched at N = {entry['particles']:,} in "
+                f"{entry['wall_time']:.1f} s ({entry['wall_time'] / fipy_time:.2f}x FiPy's time)."
+            )
+        elif entry["kind"] == "extrapolated":
+            lines.append(
+                f"- {entry['name']}: not reached up to N = {entry['largest_n']:,} (best "
+                f"{entry['best_error']:.2e}). **Extrapolation** from the fitted error slope "
+                f"{entry['error_slope']:.2f} in N and wall time ~ N^{entry['time_slope']:.2f}: "
+                f"N ~ {entry['particles']:.3g}, about {entry['wall_time']:.3g} s "
+                f"({entry['wall_time'] / fipy_time:.3g}x FiPy's time)."
+            )
+        else:
+            lines.append(
+                f"- {entry['name']}: not reached (best {entry['best_error']:.2e}); "
+                f"{entry['reason']}."
+            )
+    return lines
+
+
+def _markdown(
+    rows: list[dict[str, Any]],
+    front: list[int],
+    result: dict,
+    data: conv.ConvergenceData,
+    command: str,
+    quick: bool,
+) -> str:
+    names = ", ".join(v.name for v in variants(quick))
+    lines = [
+        "## Run time against error (hot_blob)",
+        "",
+        f"Every run of the convergence study, FiPy at {FIPY_GRID} x {FIPY_GRID}, and MPS option "
+        f"variants at N = {', '.join(f'{n:,}' for n in variant_counts(quick))} (lattice; one "
+        f"change each from the defaults: {names}), as wall time against the RMS error of T at "
+        f"t = {ANSWER_TIME:g} against the grid-converged reference ({conv.METHOD} interpolation "
+        "for MPS). Wall times are of this loaded 2-core machine, two runs at a time, and "
+        "include Numba start-up for MPS.",
+        "",
+    ]
+    if len(PPE_SOURCES) == 1:
+        lines += [
+            f"Note: only one PPE source is implemented ({next(iter(PPE_SOURCES))}), so the "
+            "PPE source option has no variant to compare.",
+            "",
+        ]
+    lines += ["**How much MPS to match FiPy at 200 x 200?**", "", *_answer_lines(result), ""]
+    lines += [
+        "Pareto front (no other run is both faster and more accurate):",
+        "",
+        "| run | wall s | RMS error | steps |",
+        "|---|---|---|---|",
+    ]
+    for i in front:
+        r = rows[i]
+        lines.append(f"| {r['run']} | {r['wall_time']:.1f} | {r['rms_T']:.2e} | {r['steps']} |")
+    lines += ["", "All runs:", "", "| run | wall s | RMS error | on front |", "|---|---|---|---|"]
+    for i, r in enumerate(rows):
+        lines.append(
+            f"| {r['run']} | {r['wall_time']:.1f} | {r['rms_T']:.2e} | "
+            f"{'yes' if i in front else ''} |"
+        )
+    if data.failed:
+        lines += ["", "Runs that failed:", "", *conv.failure_lines(data.failed)]
+    lines += [
+        "",
+        "![Run time against error](fig_pareto.png)",
+        "",
+        f"Tables: `pareto_runs.csv`, `pareto_front.csv`. Regenerate: `{command}`.",
+        "",
+    ]
+    return "\n".join(lines)

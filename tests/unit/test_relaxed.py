@@ -1,0 +1,80 @@
+"""The relaxed arrangement (the seed's arrangement (a)): shipped file, cache, resolution."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from mps import relaxed
+from mps.arrangements import resolve
+from mps.io import KIND_FLUID, read_run, scene_of
+from mps.options import MPSOptions
+from mps.scene import load_scene
+
+SHIPPED = relaxed.PACKAGE_DATA / "relaxed_1x1_N2500.nc"
+
+
+def test_shipped_arrangement_loads_and_records_how_it_was_made():
+    assert SHIPPED.exists(), "regenerate: " + relaxed.__doc__.split("\n\n")[2].strip()
+    ds = read_run(SHIPPED)
+    x, y = ds["x"].values[-1], ds["y"].values[-1]
+    assert x.size == 2500 and np.all(ds["kind"].values == KIND_FLUID)
+    assert np.all((x > 0.0) & (x < 1.0) & (y > 0.0) & (y < 1.0))
+    scene = scene_of(ds)
+    assert scene.name == "benard" and (scene.Lx, scene.Ly) == (1.0, 1.0)
+    assert scene.end_time == pytest.approx(relaxed.RELAXED_END_TIME)
+    options = json.loads(ds.attrs["options"])
+    assert options["particles"] == 2500 and options["arrangement"] == "lattice"
+    assert ds.attrs["code_version"] and "relaxed_command" in ds.attrs
+    steady = json.loads(ds.attrs["relaxed_steadiness"])
+    assert set(steady) == {"kinetic_energy", "nusselt_bottom"}
+    assert max(steady.values()) <= ds.attrs["relaxed_steady_tolerance"]
+    assert ds.attrs["relaxed_steady_tolerance"] == relaxed.STEADY_TOLERANCE
+
+
+def test_arrangement_relaxed_resolves_to_the_shipped_file():
+    ds = read_run(SHIPPED)
+    arrangement = resolve(load_scene("hot_blob"), MPSOptions(particles=2500, arrangement="relaxed"))
+    np.testing.assert_array_equal(arrangement.x, ds["x"].values[-1])
+    np.testing.assert_array_equal(arrangement.y, ds["y"].values[-1])
+    assert relaxed.relaxed_available(2500) and not relaxed.relaxed_available(2500, 2.0, 1.0)
+
+
+def test_steadiness_is_the_largest_relative_change_over_the_window():
+    t = np.linspace(0.0, 0.4, 401)
+    ke = np.where(t < 0.35, 100.0, 100.0 + 2.0 * (t - 0.35) / 0.05)  # 102 at the end
+    ds = xr.Dataset(
+        {"kinetic_energy": ("t_diag", ke), "nusselt_bottom": ("t_diag", np.full(t.size, 4.0))},
+        coords={"t_diag": t},
+    )
+    steady = relaxed.steadiness(ds, window=0.05)
+    assert steady["kinetic_energy"] == pytest.approx(2.0 / 102.0)
+    assert steady["nusselt_bottom"] == 0.0
+
+
+def test_bad_end_time_is_refused_by_name():
+    with pytest.raises(ValueError, match="end_time"):
+        relaxed.benard_box(1.0, 1.0, end_time=0.01)
+
+
+def test_missing_arrangement_is_made_then_cached(tmp_path: Path, monkeypatch):
+    """A tiny run (400 particles, t = 0.06: not steady, so the tolerance is lifted) exercises
+    making, storing and re-using a missing arrangement; the real one is made the same way."""
+    monkeypatch.setenv("MPSBENCH_CACHE", str(tmp_path))
+    box = relaxed.benard_box(1.0, 1.0)
+    path = relaxed.make_relaxed_arrangement(
+        box, 400, progress=False, end_time=0.06, tolerance=math.inf
+    )
+    assert path == tmp_path / "arrangements" / "relaxed_1x1_N400.nc"
+    ds = read_run(path)
+    assert ds["x"].shape == (1, 400) and ds.attrs["relaxed_end_time"] == 0.06
+    stamp = path.stat().st_mtime_ns
+    assert relaxed.make_relaxed_arrangement(box, 400, progress=False) == path  # cached
+    assert path.stat().st_mtime_ns == stamp
+    x, y = relaxed.relaxed_positions(load_scene("hot_blob"), 400)
+    np.testing.assert_array_equal(x, ds["x"].values[-1])

@@ -1,0 +1,359 @@
+"""Study logic of issue 7: order fits, the Pareto front, stability outcomes, file checks.
+
+Fast: no real solver runs here, except one tiny MPS run that the safety checks stop
+(the real blow-up path: failure record, reason/step/time, a clean last-good file).
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from comparisons import executor
+from comparisons.executor import register_solver, run_specs
+from comparisons.store import RunSpec, RunStore
+from comparisons.studies import convergence as conv
+from comparisons.studies import pareto, stability
+from mps.io import KIND_FLUID, particle_dataset, read_run
+from mps.scene import load_scene
+
+SCENE = load_scene("hot_blob")
+
+
+# --------------------------------------------------------------------------- order fits
+
+
+def test_fit_order_recovers_an_exact_power_law():
+    l0 = np.array([0.04, 0.02, 0.01, 0.005])
+    fit = conv.fit_order(l0, 3.0 * l0**1.7)
+    assert fit.slope == pytest.approx(1.7, rel=1e-12)
+    assert fit.stderr == pytest.approx(0.0, abs=1e-12)
+    assert fit.predict(0.0025) == pytest.approx(3.0 * 0.0025**1.7, rel=1e-10)
+    assert fit.solve(3.0 * 0.001**1.7) == pytest.approx(0.001, rel=1e-10)
+
+
+def test_fit_order_standard_error_matches_least_squares(rng):
+    l0 = np.array([0.04, 0.02, 0.01, 0.005, 0.0025])
+    noise = np.exp(rng.normal(0.0, 0.1, l0.size))
+    fit = conv.fit_order(l0, 0.5 * l0**2 * noise)
+    # The textbook slope variance: s^2 / sum((x - mean x)^2), s^2 = SSR / (n - 2).
+    x, y = np.log(l0), np.log(0.5 * l0**2 * noise)
+    slope, intercept = np.polyfit(x, y, 1)
+    ssr = np.sum((y - (slope * x + intercept)) ** 2)
+    se = math.sqrt(ssr / (x.size - 2) / np.sum((x - x.mean()) ** 2))
+    assert fit.slope == pytest.approx(slope, rel=1e-10)
+    assert fit.stderr == pytest.approx(se, rel=1e-10)
+    assert fit.stderr > 0.0
+
+
+def test_fit_order_two_points_has_no_standard_error():
+    fit = conv.fit_order([0.02, 0.01], [4e-2, 1e-2])
+    assert fit.slope == pytest.approx(2.0)
+    assert math.isnan(fit.stderr)
+
+
+@pytest.mark.parametrize(
+    "x, e, match",
+    [
+        ([0.1], [1.0], "at least 2"),
+        ([0.1, 0.1], [1.0, 2.0], "distinct"),
+        ([0.1, 0.0], [1, 2], "> 0"),
+    ],
+)
+def test_fit_order_rejects_bad_input(x, e, match):
+    with pytest.raises(conv.StudyError, match=match):
+        conv.fit_order(x, e)
+
+
+def test_orders_leave_out_unresolved_points():
+    rows = []
+    for n, err, resolved in (
+        (625, 4e-2, True),
+        (2500, 1e-2, True),
+        (10000, 2.5e-3, True),
+        (40000, 2.4e-3, False),
+    ):
+        rows.append(
+            {
+                "variant": "",
+                "solver": "mps",
+                "arrangement": "lattice",
+                "time": 0.005,
+                "run": f"N={n}",
+                "particles": n,
+                "l0": 1 / math.sqrt(n),
+                "rms_T": err,
+                "resolved": resolved,
+            }
+        )
+    fits = conv.orders(rows)[("MPS (b) lattice", 0.005)]
+    assert fits["left_out"] == ["N=40000"]
+    assert fits["l0"].slope == pytest.approx(2.0)
+    assert fits["N"].slope == pytest.approx(-1.0)
+
+
+# --------------------------------------------------------------------------- Pareto
+
+
+def test_pareto_front_keeps_only_undominated_points():
+    times = [1.0, 2.0, 3.0, 4.0, 2.5, math.nan]
+    errors = [5.0, 3.0, 3.5, 1.0, 3.0, 0.1]
+    # 2.5 s / 3.0 is dominated by 2.0 s / 3.0 (same error, slower); 3 s by 2 s; nan never.
+    assert pareto.pareto_front(times, errors) == [0, 1, 3]
+
+
+def test_pareto_answer_extrapolates_from_the_fitted_order_when_not_reached():
+    rows = [
+        {
+            "solver": "mps",
+            "variant": "",
+            "arrangement": "lattice",
+            "particles": n,
+            "rms_T": 0.1 * (n / 625) ** -0.5,
+            "wall_time": 2.0 * (n / 625) ** 1.5,
+            "l0": n**-0.5,
+            "time": 0.005,
+            "run": f"N={n}",
+            "resolved": True,
+        }
+        for n in (625, 2500, 10000)
+    ]
+    target = {
+        "solver": "fipy",
+        "grid": 200,
+        "rms_T": 0.1 / 64,
+        "wall_time": 70.0,
+        "resolved": True,
+        "reference_error_rms": 1e-5,
+    }
+    result = pareto.answer(rows, conv.orders(rows), target)
+    entry = result["arrangements"]["lattice"]
+    assert entry["kind"] == "extrapolated"
+    # error ~ N^-1/2 reaches 1/64 of the N=625 error at 625 * 64^2; time ~ N^1.5.
+    assert entry["particles"] == pytest.approx(625 * 64**2, rel=1e-9)
+    assert entry["wall_time"] == pytest.approx(2.0 * 64**3, rel=1e-9)
+
+
+def test_pareto_answer_measured_when_reached():
+    rows = [
+        {
+            "solver": "mps",
+            "variant": "",
+            "arrangement": "lattice",
+            "particles": n,
+            "rms_T": e,
+            "wall_time": w,
+            "l0": n**-0.5,
+            "time": 0.005,
+            "run": f"N={n}",
+            "resolved": True,
+        }
+        for n, e, w in ((625, 1e-1, 2.0), (2500, 1e-2, 15.0), (10000, 1e-3, 120.0))
+    ]
+    target = {
+        "solver": "fipy",
+        "grid": 200,
+        "rms_T": 2e-2,
+        "wall_time": 70.0,
+        "resolved": True,
+        "reference_error_rms": 1e-5,
+    }
+    entry = pareto.answer(rows, conv.orders(rows), target)["arrangements"]["lattice"]
+    assert (entry["kind"], entry["particles"], entry["wall_time"]) == ("measured", 2500, 15.0)
+
+
+# --------------------------------------------------------------------------- stability
+
+
+def _particle_run(x, y, T, kind, ddrms, ke):
+    n_t = len(ddrms)
+    t = np.linspace(0.0, 0.005, n_t)
+    return particle_dataset(
+        scene=SCENE,
+        solver="mps",
+        options={},
+        times=np.array([0.0]),
+        fields={"x": x[None], "y": y[None], "T": T[None], "u": 0 * x[None], "v": 0 * x[None]},
+        kind=kind,
+        t_diag=t,
+        diagnostics={"density_deviation_rms": np.asarray(ddrms), "kinetic_energy": np.asarray(ke)},
+    )
+
+
+def test_file_problems_finds_nan_and_particles_outside_the_box():
+    x = np.array([0.2, 0.5, 0.8, 1.02])
+    y = np.array([0.2, 0.5, 0.8, 0.5])
+    kind = np.array([KIND_FLUID, KIND_FLUID, KIND_FLUID, KIND_FLUID + 1])  # last: a wall particle
+    flat = np.full(20, 1e-3)
+    clean = _particle_run(x, y, np.zeros(4), kind, flat, flat)
+    assert stability.file_problems(clean) == []  # a wall particle beyond x = 1 is allowed
+    kind_fluid = np.full(4, KIND_FLUID)
+    outside = stability.file_problems(_particle_run(x, y, np.zeros(4), kind_fluid, flat, flat))
+    assert len(outside) == 1 and "particle 3" in outside[0] and "outside the box" in outside[0]
+    nan_T = np.array([0.0, np.nan, 0.0, 0.0])
+    problems = stability.file_problems(_particle_run(x, y, nan_T, kind, flat, flat))
+    assert problems == ["T: 1 non-finite values"]
+
+
+def test_drift_rules():
+    x = y = np.array([0.2, 0.5, 0.8])
+    kind = np.full(3, KIND_FLUID)
+    steady = np.full(40, 1e-3)
+    growing = np.linspace(1e-3, 1e-2, 40)  # last quarter ~ 2.8x the second quarter
+    ds = _particle_run(x, y, np.zeros(3), kind, growing, steady)
+    assert stability.density_drift(ds) > stability.DRIFT_FACTOR
+    assert stability.energy_growth(ds) == pytest.approx(0.0, abs=1e-12)
+    ds = _particle_run(x, y, np.zeros(3), kind, steady, growing)
+    assert stability.density_drift(ds) == pytest.approx(1.0)
+    assert stability.energy_growth(ds) > stability.ENERGY_GROWTH
+
+
+@pytest.mark.parametrize(
+    "error, drift, growth, settles, outcome",
+    [
+        (1e-2, 1.0, 0.0, False, "stable, accurate"),
+        (1e-1, 1.0, 0.0, False, "stable, inaccurate"),
+        (1e-2, 3.0, 0.0, False, "stable, drifting"),
+        (1e-2, 1.0, 0.5, False, "stable, accurate"),  # energy rule only for settling runs
+        (1e-2, 1.0, 0.5, True, "stable, drifting"),
+        (math.nan, None, None, False, "stable, inaccurate"),
+    ],
+)
+def test_classify(error, drift, growth, settles, outcome):
+    assert stability.classify(error, 2e-2, drift, growth, settles) == outcome
+
+
+def test_failure_details_other_errors_are_failed():
+    details = stability.failure_details({"error": "OptionsError: MPS option courant = 2: bad"})
+    assert details["outcome"] == "failed" and "courant" in details["reason"]
+
+
+def _raises_blowup(scene, options, path):
+    from mps.run import SimulationBlowup
+
+    raise SimulationBlowup(
+        "MPS run of hot_blob stopped: particle 7 has a non-finite u (nan) at step 12, "
+        "t = 0.000125; last good state not written (no output path)"
+    )
+
+
+@pytest.fixture
+def fake_blowup():
+    register_solver("fake-blowup", _raises_blowup)
+    yield
+    executor.SOLVERS.pop("fake-blowup", None)
+
+
+def test_a_blowup_through_the_executor_is_classified_with_reason_step_and_time(
+    tmp_path, fake_blowup
+):
+    store = RunStore(tmp_path, code_hash=lambda s: "v1")
+    (path,) = run_specs(
+        [RunSpec("fake-blowup", SCENE, {"a": 1})], store=store, workers=1, progress=False
+    )
+    assert executor.is_failure(path)
+    details = stability.failure_details(json.loads(path.read_text()))
+    assert details["outcome"] == "stopped by safety checks"
+    assert details["reason"] == "particle 7 has a non-finite u (nan)"
+    assert (details["step"], details["stop_time"]) == (12, 0.000125)
+
+
+def test_a_real_mps_blowup_leaves_a_clean_last_good_file(tmp_path):
+    """A run the safety checks stop: no run file, a record, a last-good file with no NaN.
+
+    ppe_relaxation = 1 blows up within 40 steps at N = 2500 (mps/options.py's note); at
+    N = 100 on hot_blob it is stopped within the first few dozen steps (measured 2026-12-14).
+    """
+    from mps.options import MPSOptions
+
+    options = MPSOptions.from_dict({"particles": 100, "ppe_relaxation": 1.0, "max_steps": 400})
+    spec = RunSpec("mps", SCENE, options.to_dict(), label="blows up")
+    store = RunStore(tmp_path)
+    (path,) = run_specs([spec], store=store, workers=1, progress=False)
+    assert executor.is_failure(path), "expected the safety checks to stop this run"
+    assert not store.path_for(spec).exists()
+    record = json.loads(path.read_text())
+    details = stability.failure_details(record)
+    assert details["outcome"] == "stopped by safety checks"
+    assert details["step"] >= 1 and details["stop_time"] > 0.0
+    last_good = read_run(record["last_good_state"])
+    assert stability.file_problems(last_good) == []
+
+
+def test_file_problems_ignores_only_the_step_quantities_of_the_initial_sample():
+    x = y = np.array([0.2, 0.5, 0.8])
+    kind = np.full(3, KIND_FLUID)
+    flat = np.full(10, 1e-3)
+    ds = _particle_run(x, y, np.zeros(3), kind, flat, flat)
+    dt = np.full(10, 1e-4)
+    dt[0] = np.nan  # the t = 0 sample precedes the first step: undefined, as in every MPS file
+    ds["dt"] = ("t_diag", dt)
+    assert stability.file_problems(ds) == []
+    dt[4] = np.nan
+    ds["dt"] = ("t_diag", dt)
+    assert stability.file_problems(ds) == ["dt: 1 non-finite values"]
+
+
+@pytest.mark.parametrize("quick", [True, False])
+def test_stress_run_labels_name_one_run_each(quick):
+    runs = stability.stress_runs(stability.plan(quick))
+    by_label = {}
+    for s in runs:
+        for r in (s.run, s.reference):
+            if r is not None:
+                assert by_label.setdefault(r.label, r.spec) == r.spec, r.label
+    sweeps = {s.sweep for s in runs}
+    assert {"courant", "Ra", "Pr", "jitter"} <= sweeps
+    assert ("long" in sweeps) is (not quick)
+    courant = [s.value for s in runs if s.sweep == "courant"]
+    assert min(courant) == 0.05 and max(courant) == 1.0
+
+
+def test_pareto_target_is_never_below_the_reference_error():
+    rows = [
+        {
+            "solver": "mps",
+            "variant": "",
+            "arrangement": "lattice",
+            "particles": n,
+            "rms_T": e,
+            "wall_time": w,
+            "l0": n**-0.5,
+            "time": 0.005,
+            "run": f"N={n}",
+            "resolved": True,
+        }
+        for n, e, w in ((625, 1e-1, 2.0), (2500, 1e-2, 15.0))
+    ]
+    target = {
+        "solver": "fipy",
+        "grid": 200,
+        "rms_T": 1e-5,
+        "wall_time": 70.0,
+        "resolved": False,
+        "reference_error_rms": 1e-2,
+    }
+    result = pareto.answer(rows, conv.orders(rows), target)
+    assert result["target_error"] == 1e-2 and not result["target_resolved"]
+    assert result["arrangements"]["lattice"]["particles"] == 2500
+
+
+@pytest.mark.parametrize("quick", [True, False])
+def test_convergence_and_pareto_plans_build_valid_specs(quick):
+    p = conv.plan(quick)
+    scene = conv.study_scene(p.output_step)
+    runs = conv.convergence_runs(p, scene)
+    runs += [
+        conv.mps_run(scene, n, "lattice", v.name, **v.changes)
+        for n in pareto.variant_counts(quick)
+        for v in pareto.variants(quick)
+    ]
+    labels = [r.label for r in runs]
+    assert len(labels) == len(set(labels))
+    counts = {r.particles for r in runs if r.solver == "mps"}
+    assert counts == ({625, 2500, 10000} if quick else {625, 2500, 10000, 40000, 160000})
+    assert {"lattice", "jitter"} <= {r.arrangement for r in runs}
+    # relaxed only where it exists: never made by a study
+    missing = set(conv.relaxed_missing(p.counts))
+    assert not any(r.arrangement == "relaxed" and r.particles in missing for r in runs)

@@ -1,0 +1,102 @@
+"""Onset of convection in the free-slip unit box (REFERENCE_VALUES.md section 3).
+
+Unit square, free-slip walls, insulated sides, theta = 1 below and 0 above:
+Ra_c = 8 pi^4 = 779.27 for the one-roll mode. A small mode-(1, 1) perturbation
+of the conductive state, T = 1 - y + a cos(pi x) sin(pi y), must decay below
+Ra_c and grow above it. Linear theory also gives the rate sigma: with a = pi and
+k^2 = 2 pi^2 (the mode's wavenumbers), (sigma + k^2)(sigma / Pr + k^2) = Ra a^2 / k^2
+(Chandrasekhar 1961, ch. II, free-slip boundaries), so the measured growth rate
+of the kinetic energy (2 sigma) is checked against it too.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+
+import numpy as np
+import pytest
+
+from mps.scene import Scene, builtin_scene_text, scene_from_dict
+
+RA_CRITICAL = 8.0 * math.pi**4
+PR = 7.0
+BELOW, ABOVE = 0.8, 1.25  # Ra / Ra_c on either side of onset
+FIT_FROM = 0.1  # fit log(KE) after the start-up transient (viscous time 1/(Pr k^2) ~ 0.007)
+
+
+def onset_scene(ra_factor: float, end_time: float = 0.4, amplitude: float = 0.01) -> Scene:
+    """benard at Ra = ra_factor Ra_c, starting from the conductive state plus mode (1, 1)."""
+    data = tomllib.loads(builtin_scene_text("benard"))
+    data["name"] = "onset"
+    data["physics"]["Ra"] = ra_factor * RA_CRITICAL
+    data["initial"] = {
+        "temperature": {"profile": "conductive"},
+        "perturbation": {"amplitude": amplitude, "mode": [1, 1], "seed": 0},
+    }
+    scene = scene_from_dict(data)
+    return scene.replace(end_time=end_time, output_times=(0.0, end_time), diagnostics_interval=0.01)
+
+
+def linear_growth_rate(ra_factor: float, Pr: float = PR) -> float:
+    """sigma of the (1, 1) free-slip mode: the larger root of the dispersion relation."""
+    a2 = math.pi**2
+    k2 = 2.0 * a2
+    A, B, C = 1.0 / Pr, k2 * (1.0 + 1.0 / Pr), k2 * k2 - ra_factor * RA_CRITICAL * a2 / k2
+    return (-B + math.sqrt(B * B - 4.0 * A * C)) / (2.0 * A)
+
+
+def measured_growth_rate(t: np.ndarray, kinetic_energy: np.ndarray, fit_from: float) -> float:
+    """sigma from a straight-line fit of log(KE) = 2 sigma t + c over t >= fit_from."""
+    keep = t >= fit_from
+    return float(np.polyfit(t[keep], np.log(kinetic_energy[keep]), 1)[0] / 2.0)
+
+
+def test_linear_theory_has_onset_at_8_pi4():
+    assert linear_growth_rate(1.0) == pytest.approx(0.0, abs=1e-9)
+    assert linear_growth_rate(BELOW) < 0.0 < linear_growth_rate(ABOVE)
+
+
+@pytest.mark.parametrize("ra_factor", [BELOW, ABOVE])
+def test_projection_onset(ra_factor: float):
+    """Projection at 32 x 32: measured on 2026-12-14, sigma = -3.552 (theory -3.533, 0.54 %)
+    at 0.8 Ra_c and 4.138 (theory 4.206, 1.6 %) at 1.25 Ra_c; at 16 x 16 the errors are
+    1.3 % and 3.0 %, so they shrink with the grid. Bound: 1.5 x the 32 x 32 errors. ~1 s."""
+    from reference.projection import run_projection
+
+    ds = run_projection(onset_scene(ra_factor), 32, progress=False)
+    sigma = measured_growth_rate(ds.t_diag.values, ds.kinetic_energy.values, FIT_FROM)
+    theory = linear_growth_rate(ra_factor)
+    assert np.sign(sigma) == np.sign(theory)  # decays below Ra_c, grows above it
+    bound = {BELOW: 1.5 * 0.0054, ABOVE: 1.5 * 0.016}[ra_factor]
+    assert abs(sigma - theory) / abs(theory) < bound, (sigma, theory)
+
+
+MPS_PARTICLES = 900  # 30 x 30; ~20 s per run on 2 shared cores (measured 2026-12-14)
+MPS_AMPLITUDE = 0.1  # initial KE ~ 0.5-1, well above the MPS noise floor (~1e-2 at N = 900)
+
+
+MPS_ONSET_FAILS = pytest.mark.xfail(
+    strict=True,
+    reason="measured 2026-12-14 with the MPS core of that day (N = 400 and 900, amplitude "
+    "0.01 and 0.1, t <= 0.4): the mode decays on both sides of Ra_c (at 1.25 Ra_c, N = 900: "
+    "KE 1.28 at t = 0.04 -> 0.11 at t = 0.19; fitted sigma -0.79 against +4.21), and the "
+    "sample on the step shortened to land on the end time spikes (KE x 10-100). Strict, so "
+    "the test reports when the core gets onset right.",
+)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("ra_factor", [BELOW, pytest.param(ABOVE, marks=MPS_ONSET_FAILS)])
+def test_mps_onset(ra_factor: float):
+    """MPS must decay the mode below Ra_c and grow it above (the sign of sigma); the rate
+    is fitted over 0.05 <= t, leaving out samples on shortened landing steps."""
+    from mps.options import MPSOptions
+    from mps.relaxed import regular_samples
+    from mps.run import run_mps
+
+    scene = onset_scene(ra_factor, end_time=0.2, amplitude=MPS_AMPLITUDE)
+    ds = run_mps(scene, MPSOptions(particles=MPS_PARTICLES), progress=False)
+    keep = regular_samples(ds)
+    sigma = measured_growth_rate(ds.t_diag.values[keep], ds.kinetic_energy.values[keep], 0.05)
+    assert np.sign(sigma) == np.sign(linear_growth_rate(ra_factor)), sigma
