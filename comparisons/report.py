@@ -70,8 +70,7 @@ def answers(arrangement: StudyResult) -> str:
         f"- **Does MPS match the references?** At t = {t:g}, with "
         f"{n['plan'].particles} particles, the RMS difference of T from the {ref} reference "
         f"is {a:.2e} for {a_label} and {b:.2e} for {b_label} (interpolation floor "
-        f"{n['floor']:.1e}); the Eulerian references agree among themselves far more "
-        "closely (tables below)."
+        f"{n['floor']:.1e})." + _reference_spread(n.get("reference_pairs", []), t)
     )
     lines.append(
         f"- **Does the arrangement matter?** {closer} is closer to the {ref} reference, by a "
@@ -82,6 +81,57 @@ def answers(arrangement: StudyResult) -> str:
     cost = ", ".join(f"{k} {v:.1f} s" for k, v in walls.items() if not math.isnan(v))
     lines.append(f"- **At what cost?** Wall time of each run (this machine): {cost}.")
     return "\n".join(lines) + "\n"
+
+
+def study_answers(sections: list[StudyResult]) -> str:
+    """One line each from the convergence, Pareto and stability studies, when they ran."""
+    by_name = {s.name: s.numbers for s in sections}
+    lines = []
+    conv = by_name.get("convergence", {})
+    if conv.get("orders"):
+        fits = "; ".join(
+            f"{name}: {slope:.2f}" + ("" if not math.isfinite(se) else f" +- {se:.2f}")
+            for name, (slope, se) in conv["orders"].items()
+        )
+        lines.append(
+            f"- **Does MPS converge?** Observed order of the RMS error of T in l0 (fit of log "
+            f"error against log l0): {fits}. A second-order method would show 2."
+        )
+    pareto = by_name.get("pareto", {})
+    if pareto.get("front"):
+        lines.append(
+            "- **Run time against error:** the Pareto front is "
+            + ", ".join(pareto["front"])
+            + " (figure and table in the Pareto section)."
+        )
+    stab = by_name.get("stability", {})
+    if stab.get("outcomes"):
+        counts: dict[str, int] = {}
+        for outcome in stab["outcomes"].values():
+            counts[outcome] = counts.get(outcome, 0) + 1
+        summary = ", ".join(f"{v} {k}" for k, v in sorted(counts.items()))
+        lines.append(
+            f"- **Where does it break?** Of {len(stab['outcomes'])} stress runs: {summary}; "
+            "no run file holds a NaN or a particle outside the box"
+            + (
+                " (except: " + ", ".join(stab["file_problems"]) + ")"
+                if stab["file_problems"]
+                else ""
+            )
+            + "."
+        )
+    return "\n".join(lines) + ("\n" if lines else "")
+
+
+def _reference_spread(pairs: list[dict[str, Any]], t: float) -> str:
+    at_t = [r for r in pairs if abs(r["time"] - t) < 1e-12]
+    if not at_t:
+        return ""
+    worst = max(at_t, key=lambda r: r["rms_T"])
+    return (
+        f" The Eulerian references differ from each other by at most {worst['rms_T']:.1e} "
+        f"RMS ({worst['pair']}), so the MPS mismatch is an MPS error, not reference noise."
+    )
 
 
 def provenance_section(elapsed: float, quick: bool, full: bool) -> str:
@@ -141,7 +191,7 @@ def make_report(
             "L^2/kappa) and were computed by the run that wrote this file. Regenerate with "
             f"`make compare{' QUICK=1' if quick else ''}`.",
             "",
-            answers(arrangement),
+            answers(arrangement) + study_answers(sections),
             *[s.markdown for s in sections],
             provenance_section(elapsed, quick, full),
         ]

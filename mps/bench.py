@@ -74,17 +74,21 @@ def measure_steps(n: int, steps: int, warmup: int = 2) -> dict[str, float]:
     stepper.timer.calls.clear()
     iterations = []
     t0 = time.perf_counter()
+    c0 = time.process_time()
     for _ in range(steps):
         state = stepper.step(state, min(stepper.stable_dt(state), typical_dt))
         iterations.append(state.ppe_iterations)
     step_time = (time.perf_counter() - t0) / steps
+    step_cpu = (time.process_time() - c0) / steps
     A = stepper.last_pressure_matrix
     v = np.ones(A.shape[0])
     reps = max(5, int(2e7 // max(A.nnz, 1)))
     t1 = time.perf_counter()
+    c1 = time.process_time()
     for _ in range(reps):
         A @ v
     matvec = (time.perf_counter() - t1) / reps
+    matvec_cpu = (time.process_time() - c1) / reps
     row = {
         "particles": n,
         "total_particles": stepper.system.n_total,
@@ -96,6 +100,10 @@ def measure_steps(n: int, steps: int, warmup: int = 2) -> dict[str, float]:
         "ppe_iterations_mean": float(np.mean(iterations)),
         "matvec_s": matvec,
         "step_in_matvecs": step_time / matvec,
+        # Process (CPU) times: on a shared machine the wall times mostly measure the others.
+        "step_cpu_s": step_cpu,
+        "matvec_cpu_s": matvec_cpu,
+        "step_in_matvecs_cpu": step_cpu / matvec_cpu,
     }
     for phase in PHASES:
         row[f"{phase}_s"] = stepper.timer.seconds.get(phase, 0.0) / steps
@@ -139,10 +147,12 @@ def full_run(n: int = 2500) -> dict[str, float]:
     scene = load_scene("hot_blob")
     run_mps(scene, MPSOptions(particles=400, max_steps=2), progress=False)  # compiled
     t0 = time.perf_counter()
+    c0 = time.process_time()
     ds = run_mps(scene, MPSOptions(particles=n), progress=False)
     wall = time.perf_counter() - t0
     return {
         "wall_s": wall,
+        "cpu_s": time.process_time() - c0,
         "steps": int(ds.attrs["steps"]),
         "ppe_iterations_mean": float(np.nanmean(ds.ppe_iterations.values[1:])),
     }
@@ -166,6 +176,9 @@ def run_bench(out_dir: Path, quick: bool = False) -> Path:
     by_n = {r["particles"]: r for r in rows}
     top = counts[-1]
     growth = math.log(by_n[top]["step_s"] / by_n[10000]["step_s"]) / math.log(top / 10000)
+    growth_cpu = math.log(by_n[top]["step_cpu_s"] / by_n[10000]["step_cpu_s"]) / math.log(
+        top / 10000
+    )
     lines = [
         "# MPS core benchmark: hot_blob",
         "",
@@ -186,7 +199,15 @@ def run_bench(out_dir: Path, quick: bool = False) -> Path:
         )
     lines += [
         "",
-        "Phase columns are milliseconds per step.",
+        "Phase columns are milliseconds per step (wall).",
+        "",
+        "| N | step CPU (s) | matvec CPU (ms) | step / matvec (CPU) |",
+        "|---|---|---|---|",
+        *(
+            f"| {r['particles']} | {r['step_cpu_s']:.4f} | {1e3 * r['matvec_cpu_s']:.3f} | "
+            f"{r['step_in_matvecs_cpu']:.0f} |"
+            for r in rows
+        ),
         "",
         f"Numba compile (import + 2 steps at N = 400): cold {cold:.1f} s, cached {cached:.1f} s.",
         "",
@@ -196,11 +217,16 @@ def run_bench(out_dir: Path, quick: bool = False) -> Path:
         "|---|---|---|",
         f"| step time grows no faster than N^1.1 from 10,000 to {top:,} | N^{growth:.2f} | "
         f"{'yes' if growth <= 1.1 else 'no'} |",
+        f"| the same on CPU time | N^{growth_cpu:.2f} | {'yes' if growth_cpu <= 1.1 else 'no'} |",
         f"| a 40,000 step costs <= 50 PPE matvecs | {by_n[40000]['step_in_matvecs']:.0f} | "
         f"{'yes' if by_n[40000]['step_in_matvecs'] <= 50 else 'no'} |",
+        f"| the same on CPU time | {by_n[40000]['step_in_matvecs_cpu']:.0f} | "
+        f"{'yes' if by_n[40000]['step_in_matvecs_cpu'] <= 50 else 'no'} |",
         f"| hot_blob N = 2500 to t = 0.005 under 5 s after compilation | {run['wall_s']:.1f} s "
         f"({run['steps']} steps, mean PPE iterations {run['ppe_iterations_mean']:.1f}) | "
         f"{'yes' if run['wall_s'] < 5.0 else 'no'} |",
+        f"| the same on CPU time | {run['cpu_s']:.1f} s | "
+        f"{'yes' if run['cpu_s'] < 5.0 else 'no'} |",
         "",
         f'Regenerate: `python -c "from mps.bench import run_bench; '
         f"run_bench(__import__('pathlib').Path('{out_dir}'), quick={quick})\"`",

@@ -60,13 +60,12 @@ def solver_code_hash(solver: str) -> str:
     digest = hashlib.sha256()
     for entry in SOLVER_SOURCES.get(solver.split(":")[0], ("mps", "reference")):
         root = PACKAGE_ROOT / entry
-        # Code and shipped data (e.g. the relaxed arrangement) both decide the numbers.
+        # Code and shipped data (the relaxed arrangement) decide the numbers; scene TOML is in
+        # every run key already, so built-in scene files are not hashed here.
         files = (
             [root]
             if root.is_file()
-            else sorted(
-                f for f in root.rglob("*") if f.suffix in (".py", ".toml", ".nc") and f.is_file()
-            )
+            else sorted(f for f in root.rglob("*") if f.suffix in (".py", ".nc") and f.is_file())
         )
         for f in files:
             digest.update(str(f.relative_to(PACKAGE_ROOT)).encode())

@@ -26,12 +26,18 @@ import xarray as xr
 from mps.scene import Scene, load_scene
 
 PACKAGE_DATA = Path(__file__).resolve().parent / "data"
-# Time to steady state of benard (Ra 1e4, Pr 7) from T = 0. py-pde and FiPy at 64 x 64:
-# kinetic energy peaks near t = 0.1 and settles by t ~ 0.4; MPS at N = 2500: see the
-# shipped file's relaxed_steadiness. 0.5 leaves the 0.05 window a margin past settling.
-RELAXED_END_TIME = 0.5
+# Time to steady state of benard (Ra 1e4, Pr 7) from T = 0, measured 2026-12-14. FiPy and
+# py-pde at 64 x 64: kinetic energy peaks at t = 0.10 and is within 0.1 % of its final
+# value from t = 0.4. MPS, N = 2500 from a lattice to t = 0.5 (14 min on 2 shared cores):
+# first maximum near t = 0.08-0.1, then statistically steady from t ~ 0.25 (means over
+# 0.025 windows stay within 762-788 for KE, 4.79-5.08 for Nu bottom). 0.4 is where all
+# three have settled; it sets the run's length (most of its cost is in the first 0.25).
+RELAXED_END_TIME = 0.4
 STEADY_WINDOW = 0.05
-STEADY_TOLERANCE = 0.02
+# Allowed relative change between consecutive window means. Measured MPS N = 2500 scatter
+# of 0.05-window means of Nu bottom in the steady state: ~1.4 %, so the difference of two
+# has ~2 %; 0.05 is 2.5 of those. Kinetic energy changes by 0.1-0.3 % there.
+STEADY_TOLERANCE = 0.05
 # A step shorter than this fraction of the median dt is a landing step (see regular_samples).
 SHORT_STEP_FRACTION = 0.5
 STEADY_SERIES = ("dt", "kinetic_energy", "vrms", "nusselt_bottom", "nusselt_top")
@@ -92,17 +98,21 @@ def regular_samples(ds: xr.Dataset, fraction: float = SHORT_STEP_FRACTION) -> np
 
 
 def steadiness(ds: xr.Dataset, window: float = STEADY_WINDOW) -> dict[str, float]:
-    """Largest relative deviation from the median over the last `window`, per quantity.
+    """Relative change of the mean over the last `window` from the mean over the one before.
 
-    Samples on shortened landing steps (`regular_samples`) are left out.
+    Window means, not single samples: MPS's bottom-wall Nusselt number carries particle
+    noise of ~10 % from sample to sample even when the flow is steady. Samples on
+    shortened landing steps (`regular_samples`) are left out.
     """
     t = ds["t_diag"].values
-    last = (t >= t[-1] - window) & regular_samples(ds)
+    regular = regular_samples(ds)
+    last = (t > t[-1] - window) & regular
+    before = (t > t[-1] - 2.0 * window) & (t <= t[-1] - window) & regular
     out = {}
     for name in ("kinetic_energy", "nusselt_bottom"):
-        values = ds[name].values[last]
-        centre = float(np.median(values))
-        out[name] = float(np.max(np.abs(values - centre)) / abs(centre))
+        values = ds[name].values
+        now, then = float(np.mean(values[last])), float(np.mean(values[before]))
+        out[name] = abs(now - then) / abs(now)
     return out
 
 

@@ -159,6 +159,11 @@ def _extra_attrs(stepper: Stepper, stop_reason: str, state: State) -> dict[str, 
         "ppe_residual_max": stepper.ppe_totals[2],
         "diagnostics_sampling": "first step at or after each multiple of diagnostics_interval",
         "phase_calls": json.dumps(dict(stepper.timer.calls)),
+        # Process (CPU) seconds per phase of this process: on a shared machine the wall
+        # times above mostly measure the other jobs.
+        "phase_cpu_seconds": json.dumps(
+            {k: round(v, 6) for k, v in stepper.timer.cpu_seconds.items()}
+        ),
     }
 
 

@@ -6,12 +6,14 @@ Step n -> n+1 with time step dt:
    are the pairs found at r^n (a pair that moves inside r_e during the step
    enters next step; its weight there is below 0.1).
 2. provisional velocity: viscosity (implicit: (I - dt Pr L) u* = u^n +
-   dt Pr Ra (T - B C) e_y, CG per component) and buoyancy; r* = r^n + dt u*.
+   dt Pr Ra (T - B C) e_y, BiCGSTAB per component) and buoyancy; r* = r^n + dt u*.
 3. pressure: -L p = gamma (n* - n0)/(n0 dt^2) over fluid and wall particles
    (gamma = ppe_relaxation, 0.2 by default as in MPS-Basic), a
    graph Laplacian (singular: constants). The right-hand side and every
    preconditioner output are projected to zero mean, which makes the system
-   consistent and CG well defined; the mean of p is zero.
+   consistent and CG well defined; the mean of p is zero. The AMG
+   preconditioner is built on the matrix without its weakest couplings
+   (pairs beyond PRECONDITIONER_RADIUS l0); CG iterates on the full matrix.
 4. u^{n+1} = u* - dt grad p (minimum-pressure reference), r^{n+1} = r* + dt (u^{n+1} - u*).
 5. temperature diffusion with L at r^n, implicit or explicit.
 Ghost (wall and dummy) values are mirror reflections of the fluid
@@ -45,6 +47,13 @@ DIFFUSION_NUMBER = 0.125
 AMG_GROWTH = 1.5
 AMG_SLACK = 3
 IMPLICIT_MAXITER = 1000
+# The AMG preconditioner of the pressure equation is built on the pressure matrix
+# restricted to pairs closer than this many l0 (CG iterates on the full matrix, to the
+# same tolerance). Measured on hot_blob (CPU time, 2026-12-14): at N = 2500 the full
+# 4.0 l0 matrix (44 entries per row) needed 13 CG iterations and 11.0 ms per solve,
+# 2.5 l0 (20 per row) 11 and 8.0 ms; at N = 40,000 19 and 230 ms against 14 and 138 ms,
+# AMG set-up 276 against 147 ms (3.0 l0 and 2.1 l0 were no better).
+PRECONDITIONER_RADIUS = 2.5
 
 
 class ImplicitSolveError(RuntimeError):
@@ -52,10 +61,15 @@ class ImplicitSolveError(RuntimeError):
 
 
 class Timer:
-    """Wall time and call count per phase."""
+    """Wall time, process (CPU) time and call count per phase.
+
+    CPU seconds are kept beside the wall seconds because on a shared machine wall time
+    mostly measures the other jobs; the run file records the wall seconds.
+    """
 
     def __init__(self) -> None:
         self.seconds: dict[str, float] = defaultdict(float)
+        self.cpu_seconds: dict[str, float] = defaultdict(float)
         self.calls: dict[str, int] = defaultdict(int)
 
     def phase(self, name: str):
@@ -68,10 +82,12 @@ class _Phase:
 
     def __enter__(self):
         self.t0 = time.perf_counter()
+        self.c0 = time.process_time()
         return self
 
     def __exit__(self, *exc):
         self.timer.seconds[self.name] += time.perf_counter() - self.t0
+        self.timer.cpu_seconds[self.name] += time.process_time() - self.c0
         self.timer.calls[self.name] += 1
         return False
 
@@ -125,11 +141,59 @@ def _project(v: np.ndarray) -> np.ndarray:
     return v - v.mean()
 
 
+class _VCycle:
+    """One V-cycle from a zero initial guess: the same operation as pyamg's
+    ``aspreconditioner(cycle="V")`` without its two residual norms per application
+    (two extra fine-level matvecs, a third of the preconditioner's cost).
+
+    Written for PressureSolver's smoothers: one forward Gauss-Seidel sweep before and
+    one backward sweep after the coarse correction (called directly on CSR levels).
+    """
+
+    def __init__(self, ml) -> None:
+        from pyamg import amg_core
+
+        self.levels = ml.levels
+        self.coarse_solver = ml.coarse_solver
+        self._gauss_seidel = amg_core.gauss_seidel
+
+    def __call__(self, b: np.ndarray) -> np.ndarray:
+        if len(self.levels) == 1:
+            return self.coarse_solver(self.levels[0].A, b)
+        return self._descend(0, np.ravel(b))
+
+    def _descend(self, lvl: int, b: np.ndarray) -> np.ndarray:
+        level = self.levels[lvl]
+        A = level.A
+        x = np.zeros_like(b)
+        direct = sp.issparse(A) and A.format == "csr" and A.dtype == b.dtype == np.float64
+        if direct:
+            # The forward sweep pyamg's presmoother runs, without its per-call checks
+            # (a sixth of the cycle's time at N = 2500).
+            self._gauss_seidel(A.indptr, A.indices, A.data, x, b, 0, b.size, 1)
+        else:
+            level.presmoother(A, x, b)
+        coarse_b = level.R @ (b - A @ x)
+        if lvl == len(self.levels) - 2:
+            coarse_x = self.coarse_solver(self.levels[-1].A, coarse_b)
+        else:
+            coarse_x = self._descend(lvl + 1, coarse_b)
+        x += level.P @ coarse_x
+        if direct:
+            self._gauss_seidel(A.indptr, A.indices, A.data, x, b, b.size - 1, -1, -1)
+        else:
+            level.postsmoother(A, x, b)
+        return x
+
+
 class PressureSolver:
     """-L q = b on the singular Neumann-like pressure matrix, projected onto zero mean."""
 
-    def __init__(self, method: str, tolerance: float, timer: Timer) -> None:
+    def __init__(
+        self, method: str, tolerance: float, timer: Timer, weak_coupling: float = 0.0
+    ) -> None:
         self.method = method
+        self.weak_coupling = weak_coupling  # |a_ij| at or below this is left out of the AMG
         self.tolerance = tolerance
         self.timer = timer
         self._ml = None
@@ -151,8 +215,12 @@ class PressureSolver:
                     # One forward and one backward Gauss-Seidel sweep keep the V-cycle
                     # symmetric; measured 15 % faster per solve than pyamg's default
                     # symmetric sweeps (13 vs 9 iterations at half the smoothing cost).
+                    indptr, cols, data = ops.drop_weak_couplings(
+                        A.indptr, A.indices, A.data, self.weak_coupling
+                    )
+                    sparse = sp.csr_matrix((data, cols, indptr), shape=A.shape)
                     self._ml = pyamg.smoothed_aggregation_solver(
-                        A,
+                        sparse,
                         symmetry="hermitian",
                         max_coarse=500,
                         presmoother=("gauss_seidel", {"sweep": "forward"}),
@@ -161,8 +229,10 @@ class PressureSolver:
                 self.rebuilds += 1
                 self._baseline = None
                 self.force_rebuild = False
-            cycle = self._ml.aspreconditioner(cycle="V")
-            return spla.LinearOperator((n, n), matvec=lambda r: _project(cycle @ r))
+            cycle = _VCycle(self._ml)  # assumes the smoothers configured above
+            return spla.LinearOperator(
+                (n, n), matvec=lambda r: _project(cycle(r)), dtype=np.float64
+            )
         # cg-ilu: a tiny diagonal shift makes the incomplete factors of the singular matrix exist.
         with self.timer.phase("ppe_setup"):
             shift = 1e-10 * float(A.diagonal().mean())
@@ -216,7 +286,12 @@ class Stepper:
         self.scheme = scheme
         self.options = options
         self.timer = Timer()
-        self.pressure = PressureSolver(options.linear_solver, options.tolerance, self.timer)
+        c = system.constants
+        # |a_ij| of a pair at PRECONDITIONER_RADIUS l0: the AMG keeps the stronger couplings.
+        weak = abs(c.laplacian_coef) * (c.re_laplacian / (PRECONDITIONER_RADIUS * system.l0) - 1.0)
+        self.pressure = PressureSolver(
+            options.linear_solver, options.tolerance, self.timer, max(weak, 0.0)
+        )
         lo_x, lo_y, hi_x, hi_y = system.bounds()
         self.grid = nbr.CellGrid.covering(
             lo_x - system.l0,
@@ -363,8 +438,9 @@ class Stepper:
                 rhs += alpha * (G @ ghost_offset)
             if source is not None:
                 rhs += dt * source
-            # M x = x - alpha (L x + G (sign * (mirror @ x))), applied without assembling
-            # the sum (assembly cost more than the whole solve); Jacobi on I - alpha L.
+            # M x = x - alpha (L x + G (sign * (mirror @ x))), applied without assembling the
+            # sum: assembling L + G diag(sign) mirror in Numba each step cost 0.39 s of CPU
+            # over the hot_blob N = 2500 run and saved 0.1 s in the solves (2026-12-14).
             mirror = hood.mirror
 
             def apply(x, L=L, G=G, sign=ghost_sign, alpha=alpha):
@@ -374,7 +450,9 @@ class Stepper:
             # Jacobi on I - alpha L. (An AMG V-cycle of I - alpha L as the preconditioner
             # stalled BiCGSTAB: 231 and 1000+ iterations at N = 40,000, 2026-12-14.)
             inv_diag = 1.0 / (1.0 - alpha * L.data[diag])
-            precondition = spla.LinearOperator(L.shape, matvec=lambda r: inv_diag * r)
+            precondition = spla.LinearOperator(
+                L.shape, matvec=lambda r: inv_diag * r, dtype=np.float64
+            )
             count = [0]
 
             def tick(_):
@@ -383,7 +461,10 @@ class Stepper:
             out, info = spla.bicgstab(
                 M,
                 rhs,
-                x0=phi,
+                # The right-hand side (old value plus the sources) is closer to the answer than
+                # the old value: viscosity at N = 40,000 took 7 iterations from it, 8 from u^n
+                # (4 and 3 at N = 2500; 2026-12-14).
+                x0=rhs,
                 rtol=self.options.tolerance,
                 atol=0.0,
                 M=precondition,
@@ -453,15 +534,14 @@ class Stepper:
             x[:nf] += dt * u_star
             y[:nf] += dt * v_star
             with self.timer.phase("assembly"):
-                dist = ops.pair_distances(x, y, hood.offsets, hood.indices, nppe)
-                n_star = ops.number_density(hood.offsets, hood.indices, dist, c.re_gradient, nppe)
-                indptr, cols, data, _ = ops.laplacian_matrix(
+                dist, n_star, indptr, cols, data = ops.pressure_system(
+                    x,
+                    y,
                     hood.offsets,
                     hood.indices,
-                    dist,
                     c.re_laplacian,
+                    c.re_gradient,
                     -c.laplacian_coef,
-                    nppe,
                     nppe,
                 )
                 A = sp.csr_matrix((data, cols, indptr), shape=(nppe, nppe))

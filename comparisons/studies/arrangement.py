@@ -311,7 +311,9 @@ def run_study(
     metrics_csv = out_dir / "arrangement_metrics.csv"
     _write_csv(metrics_csv, metric_rows)
 
+    pairs = reference_pairs(grid_runs)
     numbers = _headline(rows, labels, floor)
+    numbers["reference_pairs"] = pairs
     numbers.update(
         a_note=a_note,
         failed={k: str(v) for k, v in failed.items()},
@@ -324,6 +326,30 @@ def run_study(
     )
     markdown = _markdown(numbers, labels, metric_rows, command)
     return StudyResult("arrangement", markdown, figures, [mismatch_csv, metrics_csv], numbers)
+
+
+def reference_pairs(grid_runs: dict[str, xr.Dataset]) -> list[dict[str, Any]]:
+    """RMS and max difference of T between each pair of references at the figure times."""
+    labels = sorted(grid_runs)
+    rows = []
+    for i, first in enumerate(labels):
+        for second in labels[i + 1 :]:
+            a = grid_runs[first]
+            for t in FIGURE_TIMES:
+                k = time_index(a["time"].values, t)
+                T = xr.DataArray(
+                    a["T"].values[k], dims=("y", "x"), coords={"y": a["y"], "x": a["x"]}
+                )
+                mm = metrics.field_mismatch(T, grid_runs[second], t)
+                rows.append(
+                    {
+                        "pair": f"{first} - {second}",
+                        "time": t,
+                        "rms_T": mm["rms_T"],
+                        "max_T": mm["max_T"],
+                    }
+                )
+    return rows
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -378,6 +404,19 @@ def _markdown(numbers: dict, labels: dict[str, str], metric_rows: list[dict], co
             a = mm.get((labels["(a)"], ref, t), math.nan)
             b = mm.get((labels["(b)"], ref, t), math.nan)
             lines.append(f"| {ref} | {t:g} | {a:.3e} | {b:.3e} | {a / b:.2f} |")
+    if numbers["reference_pairs"]:
+        lines += [
+            "",
+            "The references against each other (same grid), so the MPS mismatch above can be "
+            "read against the Eulerian methods' own disagreement:",
+            "",
+            "| pair | t | RMS difference of T | max difference of T |",
+            "|---|---|---|---|",
+        ]
+        lines += [
+            f"| {r['pair']} | {r['time']:g} | {r['rms_T']:.2e} | {r['max_T']:.2e} |"
+            for r in numbers["reference_pairs"]
+        ]
     if numbers["failed"]:
         lines += ["", "Runs that failed (their records are in runs/):", ""]
         lines += [f"- {k}: `{v}`" for k, v in numbers["failed"].items()]

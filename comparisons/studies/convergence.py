@@ -21,6 +21,7 @@ finer, then `comparisons.metrics.field_mismatch`.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -481,6 +482,7 @@ def run_study(
     out_dir: Path = Path("reports"),
     store: RunStore | None = None,
 ) -> StudyResult:
+    started = time.perf_counter()
     p = plan(quick)
     store = store or RunStore()
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -500,7 +502,8 @@ def run_study(
     _write_csv(table, data.rows)
     order_table = out_dir / "convergence_orders.csv"
     _write_csv(order_table, order_rows(data.orders))
-    markdown = _markdown(data, command)
+    run_seconds = sum(r["wall_time"] for r in data.rows if r["time"] == ERROR_TIMES[0])
+    markdown = _markdown(data, command) + timing_note(started, run_seconds)
     numbers = {
         "orders": {
             f"{k[0]} t={k[1]:g}": (v["l0"].slope, v["l0"].stderr)
@@ -511,6 +514,14 @@ def run_study(
         "total_wall_time": sum(r["wall_time"] for r in data.rows if r["time"] == ERROR_TIMES[0]),
     }
     return StudyResult("convergence", markdown, figures, [table, order_table], numbers)
+
+
+def timing_note(started: float, run_seconds: float) -> str:
+    """How long the study took here, and the sum of its runs' own wall times."""
+    return (
+        f"This study took {time.perf_counter() - started:.0f} s on this machine (stored runs "
+        f"reused); its runs' own wall times sum to {run_seconds:.0f} s.\n"
+    )
 
 
 def order_rows(fits: dict[tuple[str, float], dict[str, Any]]) -> list[dict[str, Any]]:
@@ -610,8 +621,7 @@ def _markdown(data: ConvergenceData, command: str) -> str:
             f"| {r['run']} | {r['time']:g} | {r['rms_T']:.2e} | {other} | {floor} | "
             f"{'yes' if r['resolved'] else 'no'} | {r['wall_time']:.1f} |"
         )
-    total = sum(r["wall_time"] for r in data.rows if r["time"] == ERROR_TIMES[0])
-    lines += ["", f"Sum of the runs' wall times: {total:.0f} s (runs reused from `runs/`).", ""]
+    lines += [""]
     if data.failed:
         lines += ["Runs that failed:", "", *failure_lines(data.failed), ""]
     lines += [

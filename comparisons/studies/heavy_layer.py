@@ -29,7 +29,6 @@ import xarray as xr
 
 from comparisons import metrics
 from comparisons.executor import outcomes, run_specs
-from comparisons.interpolate import time_index
 from comparisons.store import RunSpec, RunStore
 from comparisons.studies.arrangement import StudyResult, _write_csv
 from mps.io import KIND_FLUID, read_run
@@ -49,7 +48,12 @@ BENARD_REFERENCES = ("projection", "fipy", "pypde")  # all support free-slip wal
 # End time of both scenes in this study (the seed gives none); chosen from the runs, see
 # END_TIME_REASON, which the report prints.
 END_TIME = 0.6
-END_TIME_REASON = "placeholder"
+END_TIME_REASON = (
+    "FiPy at 64 x 64 (2026-12-14) has its first kinetic-energy maximum at t = 0.12 and its "
+    "later sudden maxima between t = 0.30 and 0.55, by when the heavy fluid is lifted and "
+    "stirred through the roll; after that the maxima decay. t = 0.6 shows them all and keeps "
+    "each 2,500-particle MPS run near 15 minutes on this machine"
+)
 
 
 @dataclass(frozen=True)
@@ -268,7 +272,7 @@ def figure_snapshots(
     for row, t in enumerate(times):
         for col, (title, ds, name) in enumerate(columns):
             ax = axes[row, col]
-            k = time_index(ds["time"].values, t)
+            k = int(np.argmin(np.abs(ds["time"].values - t)))  # nearest snapshot
             cmap = "inferno" if name == "T" else "viridis"
             if ds.attrs.get("layout") == "particles":
                 fluid = ds["kind"].values == KIND_FLUID
@@ -397,8 +401,26 @@ def run_study(
             for label, s in heavy.items()
         },
     }
+    numbers["arrangement_note"] = _arrangement_note()
     markdown = _markdown(numbers, command)
     return StudyResult("heavy_layer", markdown, figures, tables, numbers)
+
+
+def _arrangement_note() -> str:
+    """How the relaxed arrangement was made: command, steadiness, wall time."""
+    from mps.relaxed import relaxed_available, relaxed_path
+
+    if not relaxed_available(2500):
+        return "Arrangement (a) for 2,500 particles is not available (it is made on first use)."
+    ds = read_run(relaxed_path(1.0, 1.0, 2500))
+    a = ds.attrs
+    seconds = float(a.get("wall_time_total", math.nan))
+    return (
+        f"Arrangement (a): benard from a square lattice to t = {a.get('relaxed_end_time')} "
+        f"(`{a.get('relaxed_command')}`), {seconds:.0f} s of wall time; "
+        f"largest relative change over the last {a.get('relaxed_steady_window')} "
+        f"(allowed {a.get('relaxed_steady_tolerance')}): {a.get('relaxed_steadiness')}."
+    )
 
 
 def _snapshot_times(mps_maxima: list[tuple[float, float, float]], end_time: float) -> list[float]:
@@ -433,7 +455,9 @@ def _markdown(numbers: dict[str, Any], command: str) -> str:
         "",
         f"MPS: {p.particles} particles from arrangement (a) (the relaxed Benard arrangement); "
         f"FiPy: {p.grid} x {p.grid} cells, composition advected by a TVD scheme with no "
-        f"diffusion. Both run to t = {p.end_time:g}.",
+        f"diffusion. Both run to t = {p.end_time:g}: {END_TIME_REASON}.",
+        "",
+        numbers["arrangement_note"],
         "",
         "![Fig. 3](fig3_kinetic_energy.png)",
         "",

@@ -13,6 +13,7 @@ answer is extrapolated from the fitted order and a fitted wall-time law
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -184,6 +185,7 @@ def run_study(
     out_dir: Path = Path("reports"),
     store: RunStore | None = None,
 ) -> StudyResult:
+    started = time.perf_counter()
     p = conv.plan(quick)
     store = store or RunStore()
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -210,7 +212,9 @@ def run_study(
     _write_csv(table, [{**r, "on_front": i in front} for i, r in enumerate(rows)])
     front_table = out_dir / "pareto_front.csv"
     _write_csv(front_table, [rows[i] for i in front])
+    run_seconds = sum(r["wall_time"] for r in rows if math.isfinite(r["wall_time"]))
     markdown = _markdown(rows, front, result, data, command, quick)
+    markdown += conv.timing_note(started, run_seconds)
     numbers = {"front": [rows[i]["run"] for i in front], "answer": result}
     return StudyResult("pareto", markdown, [figure], [table, front_table], numbers)
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -281,6 +282,7 @@ def run_study(
     out_dir: Path = Path("reports"),
     store: RunStore | None = None,
 ) -> StudyResult:
+    started = time.perf_counter()
     from reference.converged import load_converged_reference
 
     p = plan(quick)
@@ -351,7 +353,11 @@ def run_study(
     figure = figure_maps(rows, out_dir / "fig_stability_maps.png", command)
     table = out_dir / "stability_runs.csv"
     _write_csv(table, rows)
+    run_seconds = sum(
+        float(r["wall_time"]) for r in rows if isinstance(r.get("wall_time"), (int, float))
+    )
     markdown = _markdown(rows, bar_run.label, bar_error, p, command)
+    markdown += conv.timing_note(started, run_seconds)
     numbers = {
         "accuracy_bar": threshold,
         "outcomes": {r["run"]: r["outcome"] for r in rows},

@@ -248,3 +248,85 @@ def ghost_block(offsets, indices, distances, re, coef, n_rows, first_ghost, n_gh
                 data[m] = coef * (re / r - 1.0)
                 m += 1
     return indptr, cols, data
+
+
+@nb.njit(cache=True)
+def drop_weak_couplings(indptr, cols, data, threshold):
+    """The graph Laplacian keeping only off-diagonal entries with |a_ij| > threshold (CSR).
+
+    The diagonal (first in each row, as laplacian_matrix writes it) is reset to minus
+    the sum of the kept entries, so rows still sum to zero. Used as a cheaper matrix
+    for the pressure preconditioner; the Krylov method still iterates on the full one.
+    Symmetric input gives symmetric output (the test is on |a_ij| alone).
+    """
+    n = indptr.size - 1
+    out_ptr = np.zeros(n + 1, dtype=np.int32)
+    for i in range(n):
+        c = 1
+        for k in range(indptr[i] + 1, indptr[i + 1]):
+            if abs(data[k]) > threshold:
+                c += 1
+        out_ptr[i + 1] = out_ptr[i] + c
+    out_cols = np.empty(out_ptr[n], dtype=np.int32)
+    out_data = np.empty(out_ptr[n], dtype=np.float64)
+    for i in range(n):
+        m = out_ptr[i] + 1
+        diag = 0.0
+        for k in range(indptr[i] + 1, indptr[i + 1]):
+            if abs(data[k]) > threshold:
+                out_cols[m] = cols[k]
+                out_data[m] = data[k]
+                diag -= data[k]
+                m += 1
+        out_cols[out_ptr[i]] = i
+        out_data[out_ptr[i]] = diag
+    return out_ptr, out_cols, out_data
+
+
+@nb.njit(cache=True)
+def pressure_system(x, y, offsets, indices, re_laplacian, re_density, coef, n_rows):
+    """The pressure step's pair work in one pass over the lists at positions (x, y).
+
+    Returns (distances, number density at re_density over rows < n_rows, and the
+    CSR (indptr, cols, data) of laplacian_matrix(..., re_laplacian, coef, n_rows,
+    n_rows)): the same values as pair_distances, number_density and laplacian_matrix
+    called one after the other, with each distance computed and read once.
+    """
+    dist = np.empty(offsets[n_rows], dtype=np.float64)
+    density = np.empty(n_rows, dtype=np.float64)
+    counts = np.empty(n_rows, dtype=np.int64)
+    for i in range(n_rows):
+        s = 0.0
+        c = 1
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            dx = x[j] - x[i]
+            dy = y[j] - y[i]
+            r = np.sqrt(dx * dx + dy * dy)
+            dist[k] = r
+            s += weight(r, re_density)
+            if j < n_rows and r < re_laplacian:
+                c += 1
+        density[i] = s
+        counts[i] = c
+    indptr = np.zeros(n_rows + 1, dtype=np.int32)
+    for i in range(n_rows):
+        indptr[i + 1] = indptr[i] + counts[i]
+    cols = np.empty(indptr[n_rows], dtype=np.int32)
+    data = np.empty(indptr[n_rows], dtype=np.float64)
+    for i in range(n_rows):
+        m = indptr[i] + 1
+        diag = 0.0
+        for k in range(offsets[i], offsets[i + 1]):
+            r = dist[k]
+            j = indices[k]
+            if r >= re_laplacian or j >= n_rows:
+                continue
+            w = re_laplacian / r - 1.0
+            diag -= w
+            cols[m] = j
+            data[m] = coef * w
+            m += 1
+        cols[indptr[i]] = i
+        data[indptr[i]] = coef * diag
+    return dist, density, indptr, cols, data

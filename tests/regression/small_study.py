@@ -1,6 +1,6 @@
 """A small version of the arrangement study whose key metrics CI holds as baselines.
 
-`small_study_metrics()` runs hot_blob with MPS at N = 625 from the lattice and
+`small_study_metrics()` runs hot_blob with MPS at N = 2500 from the lattice and
 the jittered lattice, and the projection reference at 50 x 50, and returns the
 metrics the report leads with. `python -m tests.regression.small_study` rewrites
 the baseline file, with each quantity's tolerance derived from the spread
@@ -18,17 +18,21 @@ from pathlib import Path
 import numpy as np
 
 BASELINE = Path(__file__).resolve().parent / "baselines" / "arrangement_small.json"
-PARTICLES = 625
+# N = 625 (and 400) stops: a particle crosses the top wall near t = 0.0034 (a stability
+# finding, see the stability study), so the regression runs the seed's own count.
+PARTICLES = 2500
 GRID = 50
 TIMES = (0.0025, 0.005)
-# A tolerance is this many times the spread measured between runs and thread counts,
-# and never below the floor (relative), which covers platform-level rounding (BLAS,
-# libm) the spread on one machine cannot show.
+# A tolerance is SPREAD_FACTOR times the larger of two measured spreads: between repeated
+# runs at 1 and 2 Numba threads, and between linear-solver tolerances 1e-8 and 1e-10. The
+# second stands in for other platforms and library versions, which change the Krylov path
+# (rounding, AMG hierarchy) but not the solver tolerance; one machine cannot show them.
 SPREAD_FACTOR = 10.0
-RELATIVE_FLOOR = 1e-6
+SENSITIVITY_TOLERANCE = 1e-10
 
 
-def small_study_metrics() -> dict[str, float]:
+def small_study_metrics(tolerance: float | None = None) -> dict[str, float]:
+    """The metrics; `tolerance` overrides the MPS linear-solver tolerance (default 1e-8)."""
     from comparisons import metrics
     from comparisons.interpolate import particle_run_to_grid
     from mps.io import KIND_FLUID
@@ -41,7 +45,10 @@ def small_study_metrics() -> dict[str, float]:
     reference = run_projection(scene, GRID, progress=False)
     out: dict[str, float] = {}
     for arrangement in ("lattice", "jitter"):
-        options = MPSOptions.from_dict({"particles": PARTICLES, "arrangement": arrangement})
+        chosen = {"particles": PARTICLES, "arrangement": arrangement}
+        if tolerance is not None:
+            chosen["tolerance"] = tolerance
+        options = MPSOptions.from_dict(chosen)
         ds = run_mps(scene, options, progress=False)
         fluid = ds["kind"].values == KIND_FLUID
         T_grid = particle_run_to_grid(
@@ -68,10 +75,10 @@ def small_study_metrics() -> dict[str, float]:
     return out
 
 
-def _metrics_in_subprocess(threads: int) -> dict[str, float]:
+def _metrics_in_subprocess(threads: int, tolerance: float | None = None) -> dict[str, float]:
     env = dict(os.environ, NUMBA_NUM_THREADS=str(threads), OPENBLAS_NUM_THREADS="1")
     code = "import json; from tests.regression.small_study import small_study_metrics as m; "
-    code += "print(json.dumps(m()))"
+    code += f"print(json.dumps(m({tolerance!r})))"
     root = Path(__file__).resolve().parents[2]
     result = subprocess.run(
         [sys.executable, "-c", code], env=env, cwd=root, capture_output=True, text=True, check=True
@@ -79,29 +86,34 @@ def _metrics_in_subprocess(threads: int) -> dict[str, float]:
     return json.loads(result.stdout.strip().splitlines()[-1])
 
 
-def measure_spread(repeats: int = 2) -> tuple[dict[str, float], dict[str, float]]:
-    """Values (first run) and the largest difference over repeats at 1 and 2 threads."""
+def measure_spread(repeats: int = 2) -> tuple[dict[str, float], dict[str, float], dict]:
+    """Values (first run), the spread over repeats at 1 and 2 threads, and the solver spread."""
     runs = [_metrics_in_subprocess(threads) for threads in (1, 2) for _ in range(repeats)]
     values = runs[0]
     spread = {k: max(abs(r[k] - values[k]) for r in runs) for k in values}
-    return values, spread
+    tighter = _metrics_in_subprocess(1, SENSITIVITY_TOLERANCE)
+    sensitivity = {k: abs(tighter[k] - values[k]) for k in values}
+    return values, spread, sensitivity
 
 
 def write_baseline() -> None:
-    values, spread = measure_spread()
+    values, spread, sensitivity = measure_spread()
     entries = {
         k: {
             "value": v,
-            "measured_spread": spread[k],
-            "tolerance": max(SPREAD_FACTOR * spread[k], RELATIVE_FLOOR * abs(v)),
+            "spread_runs_and_threads": spread[k],
+            "spread_solver_tolerance": sensitivity[k],
+            "tolerance": SPREAD_FACTOR * max(spread[k], sensitivity[k], 1e-12 * abs(v)),
         }
         for k, v in values.items()
     }
     BASELINE.write_text(
         json.dumps(
             {
-                "how": "python -m tests.regression.small_study (spread over 2 repeats at "
-                "NUMBA_NUM_THREADS = 1 and 2; tolerance = max(10 x spread, 1e-6 x |value|))",
+                "how": "python -m tests.regression.small_study: values at the default solver "
+                "tolerance; spreads over 2 repeats at NUMBA_NUM_THREADS = 1 and 2, and against "
+                "solver tolerance 1e-10; tolerance = 10 x the larger spread (at least 1e-11 "
+                "relative)",
                 "metrics": entries,
             },
             indent=1,

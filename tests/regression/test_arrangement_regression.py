@@ -1,4 +1,4 @@
-"""CI holds the key metrics of a small arrangement study (N = 625, grid 50) to stored baselines.
+"""CI holds the key metrics of a small arrangement study (N = 2500, grid 50) to stored baselines.
 
 Each quantity's tolerance was derived from the spread measured between repeated
 runs at 1 and 2 Numba threads (tests/regression/small_study.py); on a mismatch

@@ -89,3 +89,43 @@ def test_mirror_interpolation_is_exact_for_linear_fields(jittered):
     f = 0.3 + 1.7 * state.x[: s.n_fluid] - 0.4 * state.y[: s.n_fluid]
     g = s.ghosts
     _close(hood.mirror @ f, 0.3 + 1.7 * g.mirror_x - 0.4 * g.mirror_y)
+
+
+def test_fused_pressure_system_equals_separate_kernels(jittered, rng):
+    stepper, state, hood = jittered
+    s = stepper.system
+    c = s.constants
+    m = s.n_ppe
+    x = state.x + 0.05 * s.l0 * rng.standard_normal(state.x.size)
+    y = state.y + 0.05 * s.l0 * rng.standard_normal(state.y.size)
+    dist, density, indptr, cols, data = ops.pressure_system(
+        x, y, hood.offsets, hood.indices, c.re_laplacian, c.re_gradient, -c.laplacian_coef, m
+    )
+    expected_dist = ops.pair_distances(x, y, hood.offsets, hood.indices, m)
+    assert np.array_equal(dist, expected_dist)
+    _close(density, ops.number_density(hood.offsets, hood.indices, dist, c.re_gradient, m))
+    e_ptr, e_cols, e_data, _ = ops.laplacian_matrix(
+        hood.offsets, hood.indices, dist, c.re_laplacian, -c.laplacian_coef, m, m
+    )
+    assert np.array_equal(indptr, e_ptr) and np.array_equal(cols, e_cols)
+    _close(data, e_data)
+
+
+def test_drop_weak_couplings_keeps_a_symmetric_graph_laplacian(jittered):
+    stepper, state, hood = jittered
+    s = stepper.system
+    c = s.constants
+    m = s.n_ppe
+    indptr, cols, data, _ = ops.laplacian_matrix(
+        hood.offsets, hood.indices, hood.distances, c.re_laplacian, -c.laplacian_coef, m, m
+    )
+    threshold = c.laplacian_coef * (c.re_laplacian / (2.5 * s.l0) - 1.0)
+    p, k, d = ops.drop_weak_couplings(indptr, cols, data, threshold)
+    B = sp.csr_matrix((d, k, p), shape=(m, m)).toarray()
+    A = sp.csr_matrix((data, cols, indptr), shape=(m, m)).toarray()
+    off = ~np.eye(m, dtype=bool)
+    kept = off & (np.abs(A) > threshold)
+    assert np.array_equal(B[kept], A[kept]) and not np.any(B[off & ~kept])
+    assert np.array_equal(B, B.T)
+    _close(B.sum(axis=1), np.zeros(m))
+    assert 0 < kept.sum() < (off & (A != 0)).sum()  # something dropped, something kept

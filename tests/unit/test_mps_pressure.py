@@ -54,3 +54,23 @@ def test_projected_solve_converges(pressure_system, method):
     difference = np.abs(q - reference).max() / np.abs(reference).max()
     print(f"{method}: {iterations} iterations, residual {residual:.2e}, vs direct {difference:.2e}")
     assert difference < 1e-6
+
+
+def test_v_cycle_equals_pyamg_preconditioner():
+    """_VCycle skips pyamg's residual norms and smoother checks but must give the same vector."""
+    import pyamg
+
+    from mps.stepper import _VCycle
+
+    A = sp.csr_matrix(pyamg.gallery.poisson((70, 70), format="csr"))
+    ml = pyamg.smoothed_aggregation_solver(
+        A,
+        symmetry="hermitian",
+        max_coarse=500,
+        presmoother=("gauss_seidel", {"sweep": "forward"}),
+        postsmoother=("gauss_seidel", {"sweep": "backward"}),
+    )
+    assert len(ml.levels) >= 3  # a coarse level that is smoothed, not only solved
+    b = np.random.default_rng(3).standard_normal(A.shape[0])
+    expected = ml.aspreconditioner(cycle="V") @ b
+    assert np.array_equal(_VCycle(ml)(b), expected)  # same operations in the same order

@@ -45,16 +45,26 @@ def test_arrangement_relaxed_resolves_to_the_shipped_file():
     assert relaxed.relaxed_available(2500) and not relaxed.relaxed_available(2500, 2.0, 1.0)
 
 
-def test_steadiness_is_the_largest_relative_change_over_the_window():
+def test_steadiness_compares_window_means_and_skips_landing_steps():
     t = np.linspace(0.0, 0.4, 401)
-    ke = np.where(t < 0.35, 100.0, 100.0 + 2.0 * (t - 0.35) / 0.05)  # 102 at the end
+    ke = np.where(t > 0.35, 102.0, 100.0)
+    ke[-1] = 1.0e4  # a spike on the shortened step that lands on the end time
+    dt = np.full(t.size, 1.0e-3)
+    dt[-1] = 1.0e-5
+    nu = 4.0 + 0.4 * np.where(np.arange(t.size) % 2 == 0, 1.0, -1.0)  # noise, mean 4
     ds = xr.Dataset(
-        {"kinetic_energy": ("t_diag", ke), "nusselt_bottom": ("t_diag", np.full(t.size, 4.0))},
+        {
+            "kinetic_energy": ("t_diag", ke),
+            "nusselt_bottom": ("t_diag", nu),
+            "dt": ("t_diag", dt),
+        },
         coords={"t_diag": t},
     )
+    assert not relaxed.regular_samples(ds)[-1] and relaxed.regular_samples(ds)[:-1].all()
     steady = relaxed.steadiness(ds, window=0.05)
-    assert steady["kinetic_energy"] == pytest.approx(2.0 / 102.0)
-    assert steady["nusselt_bottom"] == 0.0
+    # (one sample either side of the window edge moves it by 1/50 of the step)
+    assert steady["kinetic_energy"] == pytest.approx(2.0 / 102.0, rel=0.05)
+    assert steady["nusselt_bottom"] < 0.01  # +-10 % sample noise averages out
 
 
 def test_bad_end_time_is_refused_by_name():
@@ -63,18 +73,27 @@ def test_bad_end_time_is_refused_by_name():
 
 
 def test_missing_arrangement_is_made_then_cached(tmp_path: Path, monkeypatch):
-    """A tiny run (400 particles, t = 0.06: not steady, so the tolerance is lifted) exercises
+    """A tiny run (256 particles, t = 0.06: not steady, so the tolerance is lifted) exercises
     making, storing and re-using a missing arrangement; the real one is made the same way."""
     monkeypatch.setenv("MPSBENCH_CACHE", str(tmp_path))
     box = relaxed.benard_box(1.0, 1.0)
     path = relaxed.make_relaxed_arrangement(
-        box, 400, progress=False, end_time=0.06, tolerance=math.inf
+        box, 256, progress=False, end_time=0.06, tolerance=math.inf
     )
-    assert path == tmp_path / "arrangements" / "relaxed_1x1_N400.nc"
+    assert path == tmp_path / "arrangements" / "relaxed_1x1_N256.nc"
     ds = read_run(path)
-    assert ds["x"].shape == (1, 400) and ds.attrs["relaxed_end_time"] == 0.06
+    assert ds["x"].shape == (1, 256) and ds.attrs["relaxed_end_time"] == 0.06
     stamp = path.stat().st_mtime_ns
-    assert relaxed.make_relaxed_arrangement(box, 400, progress=False) == path  # cached
+    assert relaxed.make_relaxed_arrangement(box, 256, progress=False) == path  # cached
     assert path.stat().st_mtime_ns == stamp
-    x, y = relaxed.relaxed_positions(load_scene("hot_blob"), 400)
+    x, y = relaxed.relaxed_positions(load_scene("hot_blob"), 256)
     np.testing.assert_array_equal(x, ds["x"].values[-1])
+
+
+def test_cli_returns_the_shipped_arrangement_without_rerunning(capsys):
+    from mps import cli
+
+    stamp = SHIPPED.stat().st_mtime_ns
+    assert cli.main(["arrangement", "relaxed", "--particles", "2500", "--quiet"]) == 0
+    assert capsys.readouterr().out.strip() == str(SHIPPED)
+    assert SHIPPED.stat().st_mtime_ns == stamp

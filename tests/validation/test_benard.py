@@ -42,6 +42,15 @@ def test_heavy_particles_conserved_and_C_only_0_or_1():
 
 STEADY_END = 0.5  # mps.relaxed.RELAXED_END_TIME: FiPy/py-pde settle by t ~ 0.4
 REFERENCE_GRID = 64
+# (max - min) / mean of the three references at 64 x 64, benard to t = 0.6, means over the
+# last 0.1 (measured 2026-12-14): Nu bottom 4.8843 (projection), 4.8849 (fipy), 4.9064
+# (pypde); vrms 42.784, 42.812, 42.810.
+MEASURED_REFERENCE_SPREAD = {"nusselt_bottom": 0.0045, "vrms": 0.00065}
+# MPS, N = 2,500 from a lattice to t = 0.5, means over the last 0.1 (measured 2026-12-14):
+# Nu bottom 4.929 (+0.75 % from the references' mean 4.892), vrms 39.39 (-8.0 % from 42.80).
+# MPS's Nu carries particle noise: means over 0.1 scatter by ~1 % between windows, so its
+# bound is the measured difference + 2 x that scatter; vrms (scatter 0.3 %): 1.5 x measured.
+MPS_2500_BOUND = {"nusselt_bottom": 0.0075 + 2 * 0.01, "vrms": 1.5 * 0.080}
 
 
 def _benard(end_time: float = STEADY_END):
@@ -74,13 +83,13 @@ def test_references_agree_on_steady_benard(reference_steady):
     for quantity in ("nusselt_bottom", "vrms"):
         values = np.array([r[quantity] for r in reference_steady.values()])
         spread = (values.max() - values.min()) / values.mean()
-        assert spread < MEASURED_REFERENCE_SPREAD[quantity] * 1.5 + 1e-3, (quantity, values)
+        assert spread < 1.5 * MEASURED_REFERENCE_SPREAD[quantity], (quantity, values)
 
 
 @pytest.mark.slow
 def test_mps_steady_benard_against_references_and_toward_them_with_N(reference_steady):
     """MPS from a lattice at N = 2,500 and 10,000 against the references' mean.
-    The N = 2,500 difference bound is 1.5 x the one measured (MEASURED_MPS_2500); at
+    The N = 2,500 difference bounds are in MPS_2500_BOUND (from the measured ones); at
     10,000 MPS must be closer than at 2,500 (the issue's convergence requirement)."""
     ref = {
         q: np.mean([r[q] for r in reference_steady.values()]) for q in ("nusselt_bottom", "vrms")
@@ -91,5 +100,5 @@ def test_mps_steady_benard_against_references_and_toward_them_with_N(reference_s
         steady = _steady(ds)
         errors[n] = {q: abs(steady[q] - ref[q]) / ref[q] for q in ref}
     for q in ref:
-        assert errors[2500][q] < 1.5 * MEASURED_MPS_2500[q], (q, errors)
+        assert errors[2500][q] < MPS_2500_BOUND[q], (q, errors)
         assert errors[10000][q] < errors[2500][q], (q, errors)
