@@ -16,54 +16,15 @@ import pytest
 
 from mps.scene import load_scene, loads_scene
 from reference.fipy_solver import FipyOptionError, resolve_options, run_fipy
+from tests.analytic_scenes import scene_text
 
 ROOT = Path(__file__).resolve().parents[2]
 
-CONDUCTION = """
-name = "conduction"
-description = "REFERENCE_VALUES 2.1: sin(pi x) sin(pi y) decays as exp(-2 pi^2 t)"
-[physics]
-Ra = 0.0
-Pr = 1.0
-[walls.left]
-temperature = 0.0
-[walls.right]
-temperature = 0.0
-[walls.bottom]
-temperature = 0.0
-[walls.top]
-temperature = 0.0
-[initial.temperature]
-profile = "sin_sin"
-[time]
-end = 0.05
-outputs = [0.0, 0.05]
-diagnostics_interval = 1.0e-3
-"""
+CONDUCTION = scene_text("conduction", "time.diagnostics_interval=1.0e-3")
 
-HYDROSTATIC = """
-name = "hydrostatic"
-description = "REFERENCE_VALUES 2.2: theta = y is at rest with p = Pr Ra y^2 / 2 + const"
-[physics]
-Ra = 1.0e5
-Pr = 1.0
-[walls.left]
-temperature = "insulated"
-[walls.right]
-velocity = "free-slip"
-temperature = "insulated"
-[walls.bottom]
-temperature = 0.0
-[walls.top]
-temperature = 1.0
-[initial.temperature]
-profile = "linear"
-gradient = [0.0, 1.0]
-[time]
-end = 0.1
-outputs = [0.0, 0.1]
-diagnostics_interval = 1.0e-3
-"""
+HYDROSTATIC = scene_text(
+    "hydrostatic", "walls.right.velocity='free-slip'", "time.diagnostics_interval=1.0e-3"
+)
 
 
 def _decay_rate(n: int) -> tuple[float, float]:

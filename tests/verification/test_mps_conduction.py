@@ -19,28 +19,15 @@ import pytest
 from mps.options import MPSOptions
 from mps.run import run_mps
 from mps.scene import loads_scene
+from tests.analytic_scenes import scene_text
 
 EXACT_RATE = 2.0 * np.pi**2
-SCENE = """
-name = "conduction"
-[physics]
-Ra = 0.0
-Pr = 1.0
-[walls.left]
-temperature = 0.0
-[walls.right]
-temperature = 0.0
-[walls.bottom]
-temperature = 0.0
-[walls.top]
-temperature = 0.0
-[initial.temperature]
-profile = "sin_sin"
-[time]
-end = 0.02
-outputs = [0.0, 0.01, 0.02]
-diagnostics_interval = 1.0e-5
-"""
+SCENE = scene_text(
+    "conduction",
+    "time.end=0.02",
+    "time.outputs=[0.0, 0.01, 0.02]",
+    "time.diagnostics_interval=1.0e-5",
+)
 
 
 def decay_rate(n: int, diffusion: str, rule: str = "mirror") -> float:

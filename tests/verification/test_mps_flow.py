@@ -8,28 +8,16 @@ import pytest
 from mps.options import MPSOptions
 from mps.run import prepare, run_mps
 from mps.scene import load_scene, loads_scene
+from tests.analytic_scenes import scene_text
 
-HYDROSTATIC = """
-name = "hydrostatic"
-[physics]
-Ra = 1.0e4
-Pr = 7.0
-[walls.left]
-temperature = "insulated"
-[walls.right]
-temperature = "insulated"
-[walls.bottom]
-temperature = 0.0
-[walls.top]
-temperature = 1.0
-[initial.temperature]
-profile = "linear"
-gradient = [0.0, 1.0]
-[time]
-end = 0.005
-outputs = [0.0, 0.005]
-diagnostics_interval = 1.0e-4
-"""
+HYDROSTATIC = scene_text(
+    "hydrostatic",
+    "physics.Ra=1.0e4",
+    "physics.Pr=7.0",
+    "time.end=0.005",
+    "time.outputs=[0.0, 0.005]",
+    "time.diagnostics_interval=1.0e-4",
+)
 
 
 def _hydrostatic(n: int) -> tuple[float, float]:

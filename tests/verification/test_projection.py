@@ -16,48 +16,16 @@ import pytest
 from mps.scene import SceneError, load_scene, loads_scene
 from reference.grid import UnsupportedScene, grid_problem
 from reference.projection import ProjectionOptionError, ProjectionSolver, run_projection
+from tests.analytic_scenes import scene_text
 
-CONDUCTION = """
-name = "conduction"
-[physics]
-Ra = 0.0
-Pr = 1.0
-[walls.left]
-temperature = 0.0
-[walls.right]
-temperature = 0.0
-[walls.bottom]
-temperature = 0.0
-[walls.top]
-temperature = 0.0
-[initial.temperature]
-profile = "sin_sin"
-[time]
-end = 0.05
-outputs = [0.0, 0.05]
-diagnostics_interval = 0.01
-"""
+CONDUCTION = scene_text("conduction")
 
-HYDROSTATIC = """
-name = "hydrostatic"
-[physics]
-Ra = 1.0e5
-Pr = 1.0
-[walls.left]
-temperature = "insulated"
-[walls.right]
-temperature = "insulated"
-[walls.bottom]
-temperature = 0.0
-[walls.top]
-temperature = 1.0
-[initial.temperature]
-profile = "conductive"
-[time]
-end = 0.2
-outputs = [0.0, 0.2]
-diagnostics_interval = 0.01
-"""
+HYDROSTATIC = scene_text(
+    "hydrostatic",
+    "initial.temperature={profile='conductive'}",
+    "time.end=0.2",
+    "time.outputs=[0.0, 0.2]",
+)
 
 # Heated from below between free-slip walls, insulated sides: the (1, 1) mode
 # T' = cos(pi x) sin(pi y), psi ~ sin(pi x) sin(pi y) is an exact eigenmode.

@@ -17,49 +17,20 @@ from scipy.interpolate import RectBivariateSpline
 from mps.scene import load_scene, loads_scene
 from reference.grid import UnsupportedScene
 from reference.pypde_solver import PRESSURE_NOTE, PypdeOptionError, check_options, run_pypde
+from tests.analytic_scenes import scene_text
 
-CONDUCTION = """
-name = "conduction"
-[physics]
-Ra = 0.0
-Pr = 1.0
-[walls.left]
-temperature = 0.0
-[walls.right]
-temperature = 0.0
-[walls.bottom]
-temperature = 0.0
-[walls.top]
-temperature = 0.0
-[initial.temperature]
-profile = "sin_sin"
-[time]
-end = 0.05
-outputs = [0.0, 0.025, 0.05]
-diagnostics_interval = 0.005
-"""
+CONDUCTION = scene_text(
+    "conduction", "time.outputs=[0.0, 0.025, 0.05]", "time.diagnostics_interval=0.005"
+)
 
-HYDROSTATIC = """
-name = "hydrostatic"
-[physics]
-Ra = 5.0e4
-Pr = 7.0
-[walls.left]
-temperature = "insulated"
-[walls.right]
-temperature = "insulated"
-[walls.bottom]
-temperature = 0.0
-[walls.top]
-temperature = 1.0
-[initial.temperature]
-profile = "linear"
-gradient = [0.0, 1.0]
-[time]
-end = 0.01
-outputs = [0.0, 0.01]
-diagnostics_interval = 0.001
-"""
+HYDROSTATIC = scene_text(
+    "hydrostatic",
+    "physics.Ra=5.0e4",
+    "physics.Pr=7.0",
+    "time.end=0.01",
+    "time.outputs=[0.0, 0.01]",
+    "time.diagnostics_interval=0.001",
+)
 
 # Unit square, free-slip walls, insulated sides, heated below: the mode
 # T' = cos(pi x) sin(pi y) is an exact linear eigenmode.
