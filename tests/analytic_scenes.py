@@ -55,6 +55,36 @@ end = 0.1
 outputs = [0.0, 0.1]
 diagnostics_interval = 0.01
 """,
+    # Section 3: the conductive state of the free-slip unit box with insulated sides plus
+    # a small mode-(1, 1) perturbation, which grows above Ra_c = 8 pi^4 and decays below.
+    "free_slip_onset": """
+name = "free_slip_onset"
+description = "REFERENCE_VALUES 3: mode (1, 1) on the conductive state, free-slip box"
+[physics]
+Ra = 2000.0
+Pr = 1.0
+[walls.left]
+velocity = "free-slip"
+temperature = "insulated"
+[walls.right]
+velocity = "free-slip"
+temperature = "insulated"
+[walls.bottom]
+velocity = "free-slip"
+temperature = 1.0
+[walls.top]
+velocity = "free-slip"
+temperature = 0.0
+[initial.temperature]
+profile = "conductive"
+[initial.perturbation]
+amplitude = 1.0e-5
+mode = [1, 1]
+[time]
+end = 0.4
+outputs = [0.0, 0.4]
+diagnostics_interval = 0.01
+""",
 }
 
 

@@ -20,6 +20,7 @@ import xarray as xr
 from comparisons import metrics
 from comparisons.executor import outcomes, run_specs
 from comparisons.interpolate import time_index
+from comparisons.plots import style_unit_panel
 from comparisons.store import RunSpec, RunStore
 from mps.io import KIND_FLUID, read_run
 from mps.scene import Scene, load_scene
@@ -164,15 +165,13 @@ def figure_temperature(
                     vmax=1.0,
                     shading="nearest",
                 )
-            ax.set_aspect("equal")
-            ax.set_xlim(0, 1)
-            ax.set_ylim(0, 1)
-            ax.set_title(f"{label}, t = {t:g}", fontsize=9)
-            ax.tick_params(labelsize=7)
-            if row == len(FIGURE_TIMES) - 1:
-                ax.set_xlabel("x (nondimensional)", fontsize=8)
-            if col == 0:
-                ax.set_ylabel("y (nondimensional)", fontsize=8)
+            style_unit_panel(
+                ax,
+                f"{label}, t = {t:g}",
+                bottom=row == len(FIGURE_TIMES) - 1,
+                left=col == 0,
+                size=9,
+            )
     cbar = fig.colorbar(image, ax=axes, shrink=0.8)
     cbar.set_label("T (nondimensional)")
     fig.suptitle(f"Fig. 2: temperature. Regenerate: {command}", fontsize=8)

@@ -29,6 +29,7 @@ import xarray as xr
 
 from comparisons import metrics
 from comparisons.executor import outcomes, run_specs
+from comparisons.plots import style_unit_panel
 from comparisons.store import RunSpec, RunStore
 from comparisons.studies.arrangement import StudyResult, _write_csv
 from mps.io import KIND_FLUID, read_run
@@ -295,15 +296,13 @@ def figure_snapshots(
                     vmax=1.0,
                     shading="nearest",
                 )
-            ax.set_aspect("equal")
-            ax.set_xlim(0, 1)
-            ax.set_ylim(0, 1)
-            ax.set_title(f"{title}, t = {ds['time'].values[k]:.3g}", fontsize=8)
-            ax.tick_params(labelsize=6)
-            if row == len(times) - 1:
-                ax.set_xlabel("x (nondimensional)", fontsize=7)
-            if col == 0:
-                ax.set_ylabel("y (nondimensional)", fontsize=7)
+            style_unit_panel(
+                ax,
+                f"{title}, t = {ds['time'].values[k]:.3g}",
+                bottom=row == len(times) - 1,
+                left=col == 0,
+                size=8,
+            )
     for name, label in (("T", "T (nondimensional)"), ("C", "C (heavy fraction)")):
         if name in images:
             fig.colorbar(images[name], ax=axes, shrink=0.5, label=label)

@@ -29,33 +29,7 @@ HYDROSTATIC = scene_text(
 
 # Heated from below between free-slip walls, insulated sides: the (1, 1) mode
 # T' = cos(pi x) sin(pi y), psi ~ sin(pi x) sin(pi y) is an exact eigenmode.
-FREE_SLIP_ONSET = """
-name = "free_slip_onset"
-[physics]
-Ra = 2000.0
-Pr = 1.0
-[walls.left]
-velocity = "free-slip"
-temperature = "insulated"
-[walls.right]
-velocity = "free-slip"
-temperature = "insulated"
-[walls.bottom]
-velocity = "free-slip"
-temperature = 1.0
-[walls.top]
-velocity = "free-slip"
-temperature = 0.0
-[initial.temperature]
-profile = "conductive"
-[initial.perturbation]
-amplitude = 1.0e-5
-mode = [1, 1]
-[time]
-end = 0.4
-outputs = [0.0, 0.4]
-diagnostics_interval = 0.01
-"""
+FREE_SLIP_ONSET = scene_text("free_slip_onset")
 
 
 def _conduction_error(n: int) -> float:

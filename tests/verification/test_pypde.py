@@ -34,33 +34,15 @@ HYDROSTATIC = scene_text(
 
 # Unit square, free-slip walls, insulated sides, heated below: the mode
 # T' = cos(pi x) sin(pi y) is an exact linear eigenmode.
-ONSET = """
-name = "onset_free_slip"
-[physics]
-Ra = 3000.0
-Pr = 7.0
-[walls.left]
-velocity = "free-slip"
-temperature = "insulated"
-[walls.right]
-velocity = "free-slip"
-temperature = "insulated"
-[walls.bottom]
-velocity = "free-slip"
-temperature = 1.0
-[walls.top]
-velocity = "free-slip"
-temperature = 0.0
-[initial.temperature]
-profile = "conductive"
-[initial.perturbation]
-amplitude = 1.0e-6
-mode = [1, 1]
-[time]
-end = 0.1
-outputs = [0.0, 0.1]
-diagnostics_interval = 1.0e-3
-"""
+ONSET = scene_text(
+    "free_slip_onset",
+    "physics.Ra=3000.0",
+    "physics.Pr=7.0",
+    "initial.perturbation.amplitude=1.0e-6",
+    "time.end=0.1",
+    "time.outputs=[0.0, 0.1]",
+    "time.diagnostics_interval=1.0e-3",
+)
 
 
 def _rms(a: np.ndarray) -> float:
