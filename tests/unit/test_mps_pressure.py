@@ -11,9 +11,10 @@ import scipy.sparse as sp
 
 from mps.kernels import operators as ops
 from mps.options import MPSOptions
+from mps.pressure import PressureSolver
 from mps.run import prepare
 from mps.scene import load_scene
-from mps.stepper import PressureSolver, Timer
+from mps.timing import Timer
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +61,7 @@ def test_v_cycle_equals_pyamg_preconditioner():
     """_VCycle skips pyamg's residual norms and smoother checks but must give the same vector."""
     import pyamg
 
-    from mps.stepper import _VCycle
+    from mps.pressure import _VCycle
 
     A = sp.csr_matrix(pyamg.gallery.poisson((70, 70), format="csr"))
     ml = pyamg.smoothed_aggregation_solver(
