@@ -3,11 +3,14 @@
 `run_specs` runs every missing spec, each in its own process: a local
 ``ProcessPoolExecutor`` (spawn context, one worker per core by default) or,
 with ``scheduler``, a dask.distributed cluster (an address, or ``"local"`` for
-a LocalCluster started here). Each finished run is written atomically by its
-worker, so a study that is killed keeps everything that finished and a rerun
-does only what is missing. A solver exception is recorded next to the
-would-be run file (``<file>.failed.json``) and returned, never raised, so a
-stability study can classify it.
+a LocalCluster started here). With progress on, an overall bar counts the
+runs; in the local pool each running run also shows its own bar (simulated
+time, named by its label) on its worker's line below (mps.progress). Each
+finished run is written atomically by its worker, so a study that is killed
+keeps everything that finished and a rerun does only what is missing. A
+solver exception is recorded next to the would-be run file
+(``<file>.failed.json``) and returned, never raised, so a stability study can
+classify it.
 
 Solvers are looked up in `SOLVERS` (name -> function(scene, options, path) ->
 Dataset); `register_solver` adds one (tests register a cheap fake).
@@ -38,6 +41,7 @@ from comparisons.store import (
     run_key,
     write_failure_record,
 )
+from mps import progress as progress_bars
 from mps.io import write_run
 from mps.scene import Scene
 
@@ -64,7 +68,7 @@ def _solve_mps(scene: Scene, options: dict[str, Any], path: Path) -> xr.Dataset:
         scene,
         MPSOptions.from_dict(options),
         out=path,
-        progress=False,
+        progress=progress_bars.run_progress(),
         resume=checkpoint_path(path).exists(),
     )
 
@@ -89,9 +93,10 @@ def _grid_solver(module_name: str, function: str) -> SolverFunction:
         options = dict(options)
         grid = _grid_of(scene, options)
         run = getattr(importlib.import_module(module_name), function)
+        progress = progress_bars.run_progress()
         if options:
-            return run(scene, grid, progress=False, options=options)
-        return run(scene, grid, progress=False)
+            return run(scene, grid, progress=progress, options=options)
+        return run(scene, grid, progress=progress)
 
     solve.__name__ = solve.__qualname__ = f"_solve_{function}"
     return solve
@@ -146,20 +151,24 @@ def execute_spec(
     *,
     store_key: str | None = None,
     solver: SolverFunction | None = None,
+    progress: bool = False,
 ) -> Path:
     """Run one spec and write its file atomically to `path`; returns the path written.
 
     On a solver exception, writes ``<path>.failed.json`` (error text, traceback,
     wall time, and the last good state if the solver left one beside `path`) and returns that
     path instead. `store_key` is the key stamped into the file (default: the
-    store key of `spec`); `solver` overrides the registry lookup.
+    store key of `spec`); `solver` overrides the registry lookup. With
+    `progress`, the built-in solvers show their run bar (mps.progress.run_bar),
+    named by the spec's label.
     """
     path = Path(path)
     key = store_key if store_key is not None else run_key(spec)
     function = solver if solver is not None else _solver_function(spec.solver)
     started = time.perf_counter()
     try:
-        ds = function(spec.scene_object(), dict(spec.options), path)
+        with progress_bars.executing(spec.label, progress=progress):
+            ds = function(spec.scene_object(), dict(spec.options), path)
         if not isinstance(ds, xr.Dataset):
             raise TypeError(f"solver {spec.solver} returned {type(ds).__name__}, not a Dataset")
         ds = ds.assign_attrs(
@@ -207,18 +216,35 @@ def _check_workers(workers: int | None) -> int:
 Job = tuple[str, RunSpec, Path, SolverFunction]
 
 
-def _run_local(jobs: list[Job], workers: int) -> Iterator[tuple[str, Path | BaseException]]:
+def _run_local(
+    jobs: list[Job], workers: int, progress: bool
+) -> Iterator[tuple[str, Path | BaseException]]:
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=context) as pool:
-        futures = {
-            pool.submit(execute_spec, spec, path, store_key=key, solver=fn): key
-            for key, spec, path, fn in jobs
-        }
-        for future in as_completed(futures):
-            try:
-                yield futures[future], future.result()
-            except Exception as exc:  # the worker process died or could not start
-                yield futures[future], exc
+    workers = min(workers, len(jobs))
+    # One write lock for the bars of every process (as tqdm documents for
+    # multiprocessing); each worker takes its own line below the overall bar.
+    lock, lock_before = context.RLock(), tqdm.get_lock()
+    tqdm.set_lock(lock)
+    try:
+        with ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=context,
+            initializer=progress_bars.init_pool_worker,
+            initargs=(lock, context.Value("i", 0), workers),
+        ) as pool:
+            futures = {
+                pool.submit(
+                    execute_spec, spec, path, store_key=key, solver=fn, progress=progress
+                ): key
+                for key, spec, path, fn in jobs
+            }
+            for future in as_completed(futures):
+                try:
+                    yield futures[future], future.result()
+                except Exception as exc:  # the worker process died or could not start
+                    yield futures[future], exc
+    finally:
+        tqdm.set_lock(lock_before)
 
 
 def _run_dask(
@@ -281,6 +307,12 @@ def run_specs(
     ``.failed.json`` record for one that failed. Runs with a matching run file
     are skipped; so are runs whose solver raised before (same key), unless
     `retry_failed`. Runs lost with their worker process are retried next time.
+
+    With `progress`, an overall bar on stderr counts the runs; in the local
+    pool every running run shows its own bar below it (simulated time out of
+    the end time, named by the spec's label). With a Dask `scheduler` only the
+    overall bar is shown and the runs are quiet: Dask workers share no bar
+    lock or terminal line with this process.
     """
     specs = list(specs)
     for spec in specs:
@@ -316,7 +348,7 @@ def run_specs(
         if jobs:
             job_list = list(jobs.values())
             results = (
-                _run_local(job_list, workers)
+                _run_local(job_list, workers, progress)
                 if scheduler is None
                 else _run_dask(job_list, scheduler, workers)
             )

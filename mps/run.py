@@ -358,15 +358,9 @@ def simulate(
         next_diag = 1
     bar = None
     if progress:
-        from tqdm import tqdm
+        from mps.progress import advance_to, run_bar  # tqdm is loaded only for a bar
 
-        bar = tqdm(
-            total=end,
-            initial=state.t,
-            unit="t",
-            desc=f"mps {scene.name}",
-            bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} [{elapsed}<{remaining}]",
-        )
+        bar = run_bar(end, f"mps {scene.name}", initial=state.t)
     stop_reason = "end_time"
     try:
         while state.t < end * (1.0 - TIME_EPS):
@@ -404,7 +398,7 @@ def simulate(
                     )
                 stepper.reset_preconditioners()
             if bar is not None:
-                bar.update(state.t - bar.n)
+                advance_to(bar, state.t)
     finally:
         if bar is not None:
             bar.close()

@@ -568,9 +568,8 @@ def run_fipy(
     options: Mapping[str, Any] | None = None,
 ) -> xr.Dataset:
     """Run `scene` with the FiPy finite-volume reference on `grid` (see `grid_problem`)."""
-    from tqdm.auto import tqdm
-
     from mps.io import grid_dataset  # xarray is loaded only when a run is made
+    from mps.progress import advance_to, run_bar
 
     opts = resolve_options(options)
     require(scene, SOLVER_NAME)  # every wall type and composition are supported
@@ -612,12 +611,7 @@ def run_fipy(
     steps_total = 0
     max_courant = 0.0
     record(0.0, math.nan)
-    bar = tqdm(
-        total=scene.end_time,
-        disable=not progress,
-        desc=f"fipy {problem.nx}x{problem.ny}",
-        bar_format="{l_bar}{bar}| t = {n:.4g}/{total:.4g} [{elapsed}<{remaining}]",
-    )
+    bar = run_bar(scene.end_time, f"fipy {scene.name} {problem.nx}x{problem.ny}", enabled=progress)
     # Limited composition fluxes of nearly pure cells underflow harmlessly to zero.
     with np.errstate(under="ignore"), bar:
         rate_before = solver.advective_rate()
@@ -642,7 +636,7 @@ def run_fipy(
                     )
             steps_total += steps_per_interval
             t = float(target)
-            bar.update(interval)
+            advance_to(bar, t)
             record(t, dt)
     if len(dt_used) > 1:
         dt_used[0] = dt_used[1]  # t = 0 gets the first step's dt, not NaN

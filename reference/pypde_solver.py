@@ -10,8 +10,8 @@ solves lap psi = -omega with psi = 0 on every wall.
 
 py-pde does the time loop: one `solve()` per run with its explicit stepper
 (forward Euler by default, or classical RK4), a callback tracker collecting
-diagnostics and snapshots at the scene's times (hit exactly: dt divides them),
-and its progress tracker. The right-hand side is Numba. With option
+diagnostics and snapshots at the scene's times (hit exactly: dt divides them)
+and moving the run bar (mps.progress.run_bar). The right-hand side is Numba. With option
 backend = "numba" py-pde compiles the whole stepper at every run (10-50 s) and
 its steps were slower too (hot_blob at 200, RK4: 219 s against 131 s, measured
 2026-12-14 under the same load); the default "numpy" backend drives the same
@@ -59,6 +59,7 @@ import scipy.fft
 import xarray as xr
 
 from mps.io import grid_dataset
+from mps.progress import advance_to, run_bar
 from mps.scene import Scene
 from reference.grid import GridProblem, grid_diagnostics, grid_problem, require
 
@@ -571,27 +572,31 @@ def run_pypde(
             snapshots[k] = (u.T.copy(), v.T.copy(), T.T.copy())
 
     events = np.unique(np.concatenate([t_diag, t_out]))
-    trackers: list[Any] = [pde.trackers.CallbackTracker(record, interrupts=events)]
-    if progress:
-        # About 100 updates, all on the step lattice (tqdm costs ms per update).
-        every = max(1, len(events) // 100)
-        progress_times = np.unique(np.append(events[::every], events[-1]))
-        trackers.append(pde.trackers.ProgressTracker(interrupts=progress_times))
+
+    # Our run bar, not py-pde's ProgressTracker (which knows no pool worker's line),
+    # moved at the event times where the solver stops anyway: no extra interrupts.
+    def record_and_show(field, t: float) -> None:
+        record(field, t)
+        advance_to(bar, t)
+
+    trackers: list[Any] = [pde.trackers.CallbackTracker(record_and_show, interrupts=events)]
     backend = opts["backend"]
     # Load (or compile, on a cold cache) the Numba kernels now, so "solve" times the loop only.
     equation._rate_data(state.data)
     build_seconds = time.perf_counter() - t_build
 
+    bar = run_bar(scene.end_time, f"pypde {scene.name} {problem.nx}x{problem.ny}", enabled=progress)
     t_solve = time.perf_counter()
-    _, info = equation.solve(
-        state,
-        t_range=scene.end_time,
-        dt=dt,
-        tracker=trackers,
-        solver=opts["scheme"],
-        backend=backend,
-        ret_info=True,
-    )
+    with bar:
+        _, info = equation.solve(
+            state,
+            t_range=scene.end_time,
+            dt=dt,
+            tracker=trackers,
+            solver=opts["scheme"],
+            backend=backend,
+            ret_info=True,
+        )
     solve_total = time.perf_counter() - t_solve
     compile_seconds = float(info["controller"]["profiler"].get("compilation", 0.0))
 

@@ -242,6 +242,28 @@ def test_a_tiny_study_on_a_dask_local_cluster(tmp_path, in_process):
     assert read_run(paths[1]).attrs["run_key"] == store.key(specs[1])
 
 
+def bar_solver(scene, options, path):
+    """The fake solver with a run bar, shown when the executor asks for progress."""
+    from mps.progress import run_bar, run_progress
+
+    with run_bar(scene.end_time, "fake bar", enabled=run_progress()) as bar:
+        bar.update(scene.end_time)
+    return fake_solver(scene, options, path)
+
+
+def test_with_a_dask_scheduler_only_the_overall_bar_shows(tmp_path, in_process, capfd):
+    register_solver("fake", bar_solver)
+    store = RunStore(tmp_path, code_hash=fixed_hash)
+    paths = run_specs([spec(1.0), spec(2.0)], store=store, scheduler=in_process, progress=True)
+    assert [store.has(s) for s in (spec(1.0), spec(2.0))] == [True, True], paths
+    err = capfd.readouterr().err
+    assert "runs: 100%" in err and "2/2" in err
+    assert "fake bar" not in err  # the runs are quiet on a Dask worker
+    # The same solver in-process with progress: its bar does show (the check above can fail).
+    execute_spec(spec(3.0), store.path_for(spec(3.0)), progress=True)
+    assert "v3.0: fake bar" in capfd.readouterr().err
+
+
 def test_scheduler_local_starts_a_local_cluster(tmp_path):
     pytest.importorskip("dask.distributed")
     store = RunStore(tmp_path, code_hash=fixed_hash)
