@@ -1,7 +1,9 @@
 """Benchmark of the Eulerian references on hot_blob: wall time and error by grid.
 
 For each solver and grid (50, 100, 200, 400 cells per unit length; quick: 50
-and 100) the table holds the build and solve wall times and the RMS and max
+and 100) the table holds the build and solve wall times, the CPU time of the
+whole run (this process's, so other jobs on a shared machine inflate it less
+than the wall time), and the RMS and max
 error of T at t = 0.005 against the grid-converged reference
 (`reference.converged`), on the coarser of the two grids, with the observed
 order between successive grids. A solver that cannot be imported is noted and
@@ -17,6 +19,7 @@ import datetime
 import importlib
 import io
 import math
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -50,6 +53,7 @@ COLUMNS = (
     "ny",
     "build_s",
     "solve_s",
+    "cpu_s",
     "steps",
     "T_rms_error",
     "T_max_error",
@@ -126,7 +130,9 @@ def run_reference_bench(
                 rows.append(row)
                 continue
             try:
+                cpu_start = time.process_time()
                 ds = run(scene, n, progress=progress)
+                cpu = time.process_time() - cpu_start
             except Exception as exc:  # a failing solver is reported in the table, not fatal
                 row["note"] = f"failed: {type(exc).__name__}: {exc}"
                 rows.append(row)
@@ -139,6 +145,7 @@ def run_reference_bench(
                 ny=ds.sizes["y"],
                 build_s=float(ds.attrs.get("wall_time_build", math.nan)),
                 solve_s=float(ds.attrs.get("wall_time_solve", math.nan)),
+                cpu_s=cpu,
                 steps=ds.attrs.get("steps", ""),
                 T_rms_error=error["rms"],
                 T_max_error=error["max"],
@@ -188,18 +195,20 @@ def _markdown(rows, reference, reference_path: Path, quick: bool) -> str:
         f"The finest level's own Richardson error estimate at t = {t}: RMS {ref_rms:.2e} "
         f"(observed order {ref_order:.2f}).",
         "Wall times are split into build (set-up, factorisations, compilation) and solve "
-        "(time loop); other jobs shared the machine, so they are indicative.",
+        "(time loop); other jobs shared the machine, so they are indicative. CPU is this "
+        "process's CPU time for the whole run (less sensitive to other jobs).",
         "The order is log(error ratio) / log(grid ratio) between successive grids.",
         "",
-        "| solver | grid | build (s) | solve (s) | steps | RMS error T | max error T "
+        "| solver | grid | build (s) | solve (s) | CPU (s) | steps | RMS error T | max error T "
         "| RMS vs finest | order | note |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         grid = f"{r['nx']}x{r['ny']}" if r["nx"] != "" else str(r["grid"])
         lines.append(
             f"| {r['solver']} | {grid} | {_fmt(r['build_s'], '.2f')} | "
-            f"{_fmt(r['solve_s'], '.1f')} | {r['steps']} | {_fmt(r['T_rms_error'], '.2e')} | "
+            f"{_fmt(r['solve_s'], '.1f')} | {_fmt(r['cpu_s'], '.1f')} | {r['steps']} | "
+            f"{_fmt(r['T_rms_error'], '.2e')} | "
             f"{_fmt(r['T_max_error'], '.2e')} | {_fmt(r['T_rms_vs_finest'], '.2e')} | "
             f"{_fmt(r['observed_order'], '.2f')} | "
             f"{r['note']} |"

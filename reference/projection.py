@@ -25,10 +25,18 @@ Discretisation
     face-centred normal velocity (zero at both walls) -> DST-I.
   So every wall combination (no-slip/free-slip, fixed/insulated) is solved
   exactly and no sparse factorisation is needed. By default ("solve" =
-  "tridiagonal") only x is transformed and each x-mode is a tridiagonal
-  system in y (Thomas algorithm, no set-up): a change of dt costs nothing, so
-  the step adapts freely. "transform" transforms both axes (same result to
+  "tridiagonal") one axis is transformed and each mode is a tridiagonal system
+  along the other (Thomas algorithm): x is transformed for T, v and p, y for u
+  (a cell transform instead of u's DST-I, which costs about 1.5 times as much).
+  The LU factors depend only on dt, which between events takes few values, so
+  they are cached per dt. "transform" transforms both axes (same result to
   round-off, measured 1e-14).
+- Cost: a step is 8 in-place 1-D transforms (about 60 % of its time at
+  200 x 200, profiled 2026-12-14), 4
+  tridiagonal sweeps and 4 fused Numba passes over the grid (advection with
+  the right-hand sides, divergence, correction); the fields are stored padded
+  with their ghost and wall values, double-buffered, so that no loop branches
+  and no step allocates. Diagnostics are one pass, at the diagnostics times.
 - The pressure is pure Neumann: the zero (constant) mode is set to zero, so
   the mean pressure is zero. The initial pressure is the projection of the
   initial buoyancy (u = 0 at t = 0).
@@ -46,7 +54,7 @@ from __future__ import annotations
 
 import math
 import time as wallclock
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -54,11 +62,11 @@ import numba
 import numpy as np
 import scipy.fft as sfft
 import xarray as xr
-from tqdm.auto import tqdm
 
 from mps.io import grid_dataset
+from mps.progress import advance_to, run_bar
 from mps.scene import Scene
-from reference.grid import GridProblem, grid_diagnostics, grid_problem, require
+from reference.grid import GridProblem, grid_problem, require
 
 SOLVER_NAME = "projection"
 # Advection by Adams-Bashforth of this order; diffusion and buoyancy by Crank-Nicolson.
@@ -66,11 +74,17 @@ ADAMS_BASHFORTH_ORDER = {"ab2cn": 2, "ab3cn": 3}
 SCHEMES = tuple(ADAMS_BASHFORTH_ORDER)
 START_FRACTION = 0.01  # first step from rest, relative to the advective estimate
 DEFAULT_OPTIONS: dict[str, Any] = {
-    "cfl": 0.5,  # Courant number of the advective step limit
+    # Courant number of the advective step limit. On hot_blob (T error at t = 0.005
+    # against an 800 x 800 run at cfl 0.5, 2026-12-14) 0.6 takes 518 steps at 200
+    # and 951 at 400 (0.5: 739 and 1188) with errors 1.290e-4 and 2.630e-5 (0.5:
+    # 1.327e-4, 2.666e-5; 0.7: 1.290e-4, 2.660e-5; 0.9: 1.290e-4, 2.691e-5). AB2
+    # amplifies undamped centred-advection modes (by up to 2.7 % a step at 0.5,
+    # 6.8 % at 0.6); diffusion damps them, so much larger values need care.
+    "cfl": 0.6,
     "scheme": "ab2cn",  # AB2 advection + Crank-Nicolson diffusion, incremental projection
     "dt_max": None,  # optional cap on dt (needed only when nothing moves, e.g. Ra = 0)
     "dt_growth": 1.1,  # largest ratio of consecutive steps (keeps variable-step AB2 stable)
-    "solve": "tridiagonal",  # implicit solves: x transform + y Thomas, or transforms both ways
+    "solve": "tridiagonal",  # implicit solves: one-axis transform + Thomas, or both axes
 }
 SOLVE_METHODS = ("tridiagonal", "transform")
 
@@ -120,12 +134,45 @@ def check_options(options: Mapping[str, Any] | None) -> dict[str, Any]:
 # --------------------------------------------------------------------------- transforms
 
 
+def _direct_transforms() -> dict[str, Callable[..., np.ndarray]] | None:
+    """scipy's pocketfft r2r entry points, called without scipy.fft's dispatch layers.
+
+    Eight transforms a step make the dispatch (about 13 us a call) a few per cent of a
+    200 x 200 step. The entry points are private, so they are used only if they give,
+    on a probe, exactly what the public scipy.fft functions give; otherwise None.
+    """
+    try:
+        from scipy.fft._pocketfft import pypocketfft
+    except ImportError:
+        return None
+    transforms = {"dst": pypocketfft.dst, "dct": pypocketfft.dct}
+    probe = np.random.default_rng(0).standard_normal((3, 8))
+    try:
+        for kind, transform in transforms.items():
+            for kind_type in (1, 2, 4):
+                forward = transform(probe.copy(), kind_type, (1,), 0, None, 1, False)
+                inverse_type = {2: 3, 3: 2}.get(kind_type, kind_type)
+                inverse = transform(probe.copy(), inverse_type, (1,), 2, None, 1, False)
+                public = getattr(sfft, kind)(probe, type=kind_type, axis=1)
+                public_inverse = getattr(sfft, "i" + kind)(probe, type=kind_type, axis=1)
+                if not (
+                    np.array_equal(forward, public) and np.array_equal(inverse, public_inverse)
+                ):
+                    return None
+    except (TypeError, ValueError):
+        return None
+    return transforms
+
+
+_DIRECT_TRANSFORMS = _direct_transforms()
+
+
 @dataclass(frozen=True)
 class _Axis:
     """One 1-D factor of a separable Laplacian: its transform pair and eigenvalues."""
 
-    forward: Callable[[np.ndarray, int], np.ndarray]
-    inverse: Callable[[np.ndarray, int], np.ndarray]
+    kind: str  # "dst" or "dct"
+    kind_type: int
     eigenvalues: np.ndarray  # of the 3-point second difference, divided by h^2
     h: float
     # The ghost value beyond each end is ghost * (end value): -1 Dirichlet on a cell
@@ -133,18 +180,18 @@ class _Axis:
     lo_ghost: float
     hi_ghost: float
 
+    def forward(self, a: np.ndarray, axis: int) -> np.ndarray:
+        """Unnormalised transform, in place (`a`: float64, may be a strided view)."""
+        if _DIRECT_TRANSFORMS is not None:
+            return _DIRECT_TRANSFORMS[self.kind](a, self.kind_type, (axis,), 0, a, 1, False)
+        return getattr(sfft, self.kind)(a, type=self.kind_type, axis=axis, overwrite_x=True)
 
-def _transform_pair(kind: str, kind_type: int):
-    fwd = getattr(sfft, kind)
-    inv = getattr(sfft, "i" + kind)
-
-    def forward(a: np.ndarray, axis: int) -> np.ndarray:
-        return fwd(a, type=kind_type, axis=axis, norm="ortho", overwrite_x=True)
-
-    def inverse(a: np.ndarray, axis: int) -> np.ndarray:
-        return inv(a, type=kind_type, axis=axis, norm="ortho", overwrite_x=True)
-
-    return forward, inverse
+    def inverse(self, a: np.ndarray, axis: int) -> np.ndarray:
+        """The inverse of `forward` (scipy's "backward" normalisation), in place."""
+        if _DIRECT_TRANSFORMS is not None:
+            inverse_type = {2: 3, 3: 2}.get(self.kind_type, self.kind_type)
+            return _DIRECT_TRANSFORMS[self.kind](a, inverse_type, (axis,), 2, a, 1, False)
+        return getattr(sfft, "i" + self.kind)(a, type=self.kind_type, axis=axis, overwrite_x=True)
 
 
 def _cell_axis(n: int, h: float, lo_dirichlet: bool, hi_dirichlet: bool) -> _Axis:
@@ -158,218 +205,420 @@ def _cell_axis(n: int, h: float, lo_dirichlet: bool, hi_dirichlet: bool) -> _Axi
         kind, kind_type, theta = "dst", 4, np.pi * (2 * k + 1) / (4 * n)
     else:
         kind, kind_type, theta = "dct", 4, np.pi * (2 * k + 1) / (4 * n)
-    forward, inverse = _transform_pair(kind, kind_type)
     ghosts = (-1.0 if lo_dirichlet else 1.0, -1.0 if hi_dirichlet else 1.0)
-    return _Axis(forward, inverse, -4.0 * np.sin(theta) ** 2 / h**2, h, *ghosts)
+    return _Axis(kind, kind_type, -4.0 * np.sin(theta) ** 2 / h**2, h, *ghosts)
 
 
 def _face_axis(n_cells: int, h: float) -> _Axis:
     """Face-centred normal velocity: n_cells - 1 interior unknowns, zero on both walls."""
     m = n_cells - 1
     k = np.arange(m, dtype=np.float64)
-    forward, inverse = _transform_pair("dst", 1)
     eigenvalues = -4.0 * np.sin(np.pi * (k + 1) / (2 * (m + 1))) ** 2 / h**2
-    return _Axis(forward, inverse, eigenvalues, h, 0.0, 0.0)
+    return _Axis("dst", 1, eigenvalues, h, 0.0, 0.0)
+
+
+FACTOR_CACHE_SIZE = 4  # Helmholtz factorisations kept per solver (dt takes few values)
 
 
 class _SeparableSolver:
-    """Solves (I - c L) x = r, or L x = r, for L = Lxx + Lyy on a (ny, nx) array.
+    """Solves (I - c L) x = r, or L x = r, for L = Lxx + Lyy on a (ny, nx) array, in place.
 
     "transform": sine/cosine transforms along both axes, a division, and back.
-    "tridiagonal": transforms along x only; each x-mode is then a tridiagonal
-    system in y, solved by the Thomas algorithm (same solution to round-off,
-    fewer transforms: measured about 2x cheaper than a transform pair along y
-    at 800 x 800).
+    "tridiagonal": transforms along one axis only (`transform_axis`: 1 = x, the
+    default, 0 = y); each mode is then a tridiagonal system along the other axis.
+    Its LU factors depend only on c, so they are computed once per value of c and
+    reused (dt between events takes few values); the solve is then two sweeps
+    (same solution to round-off, fewer transforms).
     """
 
-    def __init__(self, x_axis: _Axis, y_axis: _Axis, method: str = "tridiagonal") -> None:
+    def __init__(
+        self, x_axis: _Axis, y_axis: _Axis, method: str = "tridiagonal", transform_axis: int = 1
+    ) -> None:
         self.x_axis = x_axis
         self.y_axis = y_axis
         self.method = method
         self.eigenvalues = y_axis.eigenvalues[:, None] + x_axis.eigenvalues[None, :]
-        self._c: float | None = None
-        self._inverse_symbol: np.ndarray | None = None
-        self._work: np.ndarray | None = None
+        # The transformed axis and the axis of the tridiagonal sweeps.
+        self.transform_axis = transform_axis
+        self._transformed = x_axis if transform_axis == 1 else y_axis
+        self._swept = y_axis if transform_axis == 1 else x_axis
+        self._factors: dict[float, np.ndarray] = {}
+        self._poisson_factor: np.ndarray | None = None
+        self._symbols: dict[float, np.ndarray] = {}
 
-    def _transform(self, a: np.ndarray) -> np.ndarray:
-        return self.y_axis.forward(self.x_axis.forward(a, 1), 0)
+    def _tridiagonal_factor(self, alpha: np.ndarray, offdiag: float, pin: bool) -> np.ndarray:
+        swept = self._swept
+        inverse_pivot = np.empty_like(self.eigenvalues)
+        # The kernel factorises down columns; for sweeps along x it gets the transpose.
+        target = inverse_pivot if self.transform_axis == 1 else inverse_pivot.T
+        _thomas_factor_kernel(alpha, offdiag, swept.lo_ghost, swept.hi_ghost, pin, target)
+        return inverse_pivot
 
-    def _untransform(self, a: np.ndarray) -> np.ndarray:
+    def _helmholtz_factor(self, c: float) -> np.ndarray:
+        factor = self._factors.get(c)
+        if factor is None:
+            if len(self._factors) >= FACTOR_CACHE_SIZE:
+                self._factors.pop(next(iter(self._factors)))
+            factor = self._tridiagonal_factor(
+                1.0 - c * self._transformed.eigenvalues, -c / self._swept.h**2, False
+            )
+            self._factors[c] = factor
+        return factor
+
+    def _tridiagonal_solve(
+        self, a: np.ndarray, factor: np.ndarray, offdiag: float, pin: bool
+    ) -> np.ndarray:
+        axis = self.transform_axis
+        modes = self._transformed.forward(a, axis)
+        if axis == 1:
+            _thomas_solve_kernel(modes, factor, offdiag, pin)
+        else:
+            _thomas_rows_solve_kernel(modes, factor, offdiag)
+        return self._transformed.inverse(modes, axis)
+
+    def _transform_solve(self, a: np.ndarray, symbol: np.ndarray) -> np.ndarray:
+        self.y_axis.forward(self.x_axis.forward(a, 1), 0)
+        np.multiply(a, symbol, out=a)
         return self.x_axis.inverse(self.y_axis.inverse(a, 0), 1)
 
-    def _tridiagonal(self, rhs: np.ndarray, alpha: np.ndarray, beta: float, pin: bool):
-        modes = self.x_axis.forward(rhs, 1)
-        if self._work is None:
-            self._work = np.empty_like(modes)
-        out = np.empty_like(modes)
-        y = self.y_axis
-        _tridiagonal_y_kernel(
-            modes, alpha, beta / y.h**2, y.lo_ghost, y.hi_ghost, pin, self._work, out
-        )
-        return self.x_axis.inverse(out, 1)
-
-    def helmholtz(self, rhs: np.ndarray, c: float) -> np.ndarray:
+    def helmholtz(self, a: np.ndarray, c: float) -> np.ndarray:
+        """Overwrite `a` (the right-hand side) with the solution of (I - c L) x = a."""
         if self.method == "tridiagonal":
-            return self._tridiagonal(rhs, 1.0 - c * self.x_axis.eigenvalues, -c, False)
-        if c != self._c:  # dt changed: only the diagonal changes
-            self._inverse_symbol = 1.0 / (1.0 - c * self.eigenvalues)
-            self._c = c
-        return self._untransform(self._transform(rhs) * self._inverse_symbol)
+            return self._tridiagonal_solve(
+                a, self._helmholtz_factor(c), -c / self._swept.h**2, False
+            )
+        symbol = self._symbols.get(c)
+        if symbol is None:  # dt changed: only the diagonal changes
+            if len(self._symbols) >= FACTOR_CACHE_SIZE:
+                self._symbols.pop(next(iter(self._symbols)))
+            symbol = self._symbols[c] = 1.0 / (1.0 - c * self.eigenvalues)
+        return self._transform_solve(a, symbol)
 
-    def poisson(self, rhs: np.ndarray) -> np.ndarray:
-        """Pure-Neumann Poisson solve; the constant mode (eigenvalue 0) is set to 0."""
+    def poisson(self, a: np.ndarray) -> np.ndarray:
+        """Pure-Neumann Poisson solve in place; the constant mode (eigenvalue 0) is set to 0."""
         if self.method == "tridiagonal":
-            return self._tridiagonal(rhs, self.x_axis.eigenvalues, 1.0, True)
-        if self._inverse_symbol is None:
+            if self.transform_axis != 1:
+                raise NotImplementedError("the pinned Poisson sweep runs along y only")
+            offdiag = 1.0 / self._swept.h**2
+            if self._poisson_factor is None:
+                self._poisson_factor = self._tridiagonal_factor(
+                    self._transformed.eigenvalues, offdiag, True
+                )
+            return self._tridiagonal_solve(a, self._poisson_factor, offdiag, True)
+        if self._poisson_factor is None:
             symbol = self.eigenvalues.copy()
             symbol[0, 0] = 1.0
-            self._inverse_symbol = 1.0 / symbol
-            self._inverse_symbol[0, 0] = 0.0
-        return self._untransform(self._transform(rhs) * self._inverse_symbol)
+            self._poisson_factor = 1.0 / symbol
+            self._poisson_factor[0, 0] = 0.0
+        return self._transform_solve(a, self._poisson_factor)
 
 
 @numba.njit(cache=True)
-def _tridiagonal_y_kernel(rhs, alpha, offdiag, lo_ghost, hi_ghost, pin_zero_mode, work, out):
-    """Thomas algorithm down each column k of rhs (ny, nk):
+def _thomas_factor_kernel(alpha, offdiag, lo_ghost, hi_ghost, pin_zero_mode, inverse_pivot):
+    """LU factors of the tridiagonal systems down each column k of a (ny, nk) array:
 
-    alpha[k] x_j + offdiag (x_{j-1} - 2 x_j + x_{j+1}) = rhs_j, with x_{-1} = lo_ghost x_0
-    and x_ny = hi_ghost x_{ny-1}. With pin_zero_mode, column 0 is the singular pure
-    Neumann system: x_0 is pinned to 0 and the column mean removed afterwards.
-    Loops run along rows (contiguous); `work` holds the eliminated super-diagonal.
+    alpha[k] x_j + offdiag (x_{j-1} - 2 x_j + x_{j+1}) = r_j, with x_{-1} = lo_ghost x_0
+    and x_ny = hi_ghost x_{ny-1}. inverse_pivot[j, k] is 1 / (pivot of row j); the
+    eliminated super-diagonal is offdiag * inverse_pivot. With pin_zero_mode, column 0
+    is the singular pure-Neumann system: x_0 is pinned to 0 (inverse pivot 0).
     """
-    ny, nk = rhs.shape
+    ny, nk = inverse_pivot.shape
     for k in range(nk):
-        diag = alpha[k] + offdiag * (lo_ghost - 2.0)
-        work[0, k] = offdiag / diag
-        out[0, k] = rhs[0, k] / diag
+        inverse_pivot[0, k] = 1.0 / (alpha[k] + offdiag * (lo_ghost - 2.0))
     if pin_zero_mode:
-        work[0, 0] = 0.0
-        out[0, 0] = 0.0
+        inverse_pivot[0, 0] = 0.0
+    off2 = offdiag * offdiag
     for j in range(1, ny):
         end = offdiag * (hi_ghost if j == ny - 1 else 0.0)
         for k in range(nk):
-            inverse = 1.0 / (alpha[k] - 2.0 * offdiag + end - offdiag * work[j - 1, k])
-            work[j, k] = offdiag * inverse
-            out[j, k] = (rhs[j, k] - offdiag * out[j - 1, k]) * inverse
-    for j in range(ny - 2, -1, -1):
+            inverse_pivot[j, k] = 1.0 / (
+                alpha[k] - 2.0 * offdiag + end - off2 * inverse_pivot[j - 1, k]
+            )
+
+
+@numba.njit(cache=True)
+def _thomas_solve_kernel(x, inverse_pivot, offdiag, pin_zero_mode):
+    """Solve in place, down each column of x, the systems factorised by _thomas_factor_kernel.
+
+    The sweeps run row by row over whole (contiguous) rows, which vectorises. With
+    pin_zero_mode the mean of column 0 is removed (the constant pressure mode is zero).
+    """
+    ny, nk = x.shape
+    row = x[0]
+    pivot = inverse_pivot[0]
+    for k in range(nk):
+        row[k] *= pivot[k]
+    for j in range(1, ny):
+        row = x[j]
+        previous = x[j - 1]
+        pivot = inverse_pivot[j]
         for k in range(nk):
-            out[j, k] -= work[j, k] * out[j + 1, k]
+            row[k] = (row[k] - offdiag * previous[k]) * pivot[k]
+    for j in range(ny - 2, -1, -1):
+        row = x[j]
+        following = x[j + 1]
+        pivot = inverse_pivot[j]
+        for k in range(nk):
+            row[k] -= offdiag * pivot[k] * following[k]
     if pin_zero_mode:
         mean = 0.0
         for j in range(ny):
-            mean += out[j, 0]
+            mean += x[j, 0]
         mean /= ny
         for j in range(ny):
-            out[j, 0] -= mean
+            x[j, 0] -= mean
+
+
+@numba.njit(cache=True)
+def _thomas_rows_solve_kernel(x, inverse_pivot, offdiag):
+    """As _thomas_solve_kernel, but the systems run along each row of x (sweeps along x).
+
+    A row's recurrence is serial, so four rows are swept side by side with their
+    running values in registers: four independent chains overlap.
+    """
+    ny, m = x.shape
+    r = 0
+    while r + 4 <= ny:
+        a, b, c, d = x[r], x[r + 1], x[r + 2], x[r + 3]
+        pa, pb, pc, pd = (
+            inverse_pivot[r],
+            inverse_pivot[r + 1],
+            inverse_pivot[r + 2],
+            inverse_pivot[r + 3],
+        )
+        va, vb, vc, vd = a[0] * pa[0], b[0] * pb[0], c[0] * pc[0], d[0] * pd[0]
+        a[0], b[0], c[0], d[0] = va, vb, vc, vd
+        for i in range(1, m):
+            va = (a[i] - offdiag * va) * pa[i]
+            vb = (b[i] - offdiag * vb) * pb[i]
+            vc = (c[i] - offdiag * vc) * pc[i]
+            vd = (d[i] - offdiag * vd) * pd[i]
+            a[i], b[i], c[i], d[i] = va, vb, vc, vd
+        for i in range(m - 2, -1, -1):
+            va = a[i] - offdiag * pa[i] * va
+            vb = b[i] - offdiag * pb[i] * vb
+            vc = c[i] - offdiag * pc[i] * vc
+            vd = d[i] - offdiag * pd[i] * vd
+            a[i], b[i], c[i], d[i] = va, vb, vc, vd
+        r += 4
+    for row in range(r, ny):
+        a, pa = x[row], inverse_pivot[row]
+        va = a[0] * pa[0]
+        a[0] = va
+        for i in range(1, m):
+            va = (a[i] - offdiag * va) * pa[i]
+            a[i] = va
+        for i in range(m - 2, -1, -1):
+            va = a[i] - offdiag * pa[i] * va
+            a[i] = va
 
 
 # --------------------------------------------------------------------------- kernels
-# Interior unknowns only: U[j, i - 1] is u on the vertical face x = i hx (i = 1..nx-1),
-# V[j - 1, i] is v on the horizontal face y = j hy (j = 1..ny-1); wall faces are 0.
+# Padded storage, so that every stencil loop runs without branches:
+#   Tg (ny + 2, nx + 2): T at the cell centres, Tg[1:-1, 1:-1], with one ghost cell all
+#       round (value 2 T_wall - T at a fixed-temperature wall, T at an insulated one);
+#   Uf (ny + 2, nx + 1): u on every vertical face x = i hx (columns 0 and nx are the
+#       walls, zero), rows 1..ny; rows 0 and ny + 1 are ghosts (-u no-slip, +u free slip);
+#   Vf (ny + 1, nx + 2): v on every horizontal face y = k hy (rows 0 and ny are the
+#       walls, zero), columns 1..nx; columns 0 and nx + 1 are ghosts.
+# P, phi and the divergence are plain (ny, nx) cell arrays.
 
 
 @numba.njit(cache=True)
-def _advection_kernel(U, V, T, hx, hy, corner_uv, adv_T, adv_u, adv_v):
-    """Centred conservative advection div(u T), div(u u), div(u v) on their own grids."""
-    ny, nx = T.shape
-    # u v at the interior corners (x = i hx, y = j hy); zero on the walls (normal velocity 0).
-    for j in range(1, ny):
-        for i in range(1, nx):
-            corner_uv[j, i] = (
-                0.25 * (U[j - 1, i - 1] + U[j, i - 1]) * (V[j - 1, i - 1] + V[j - 1, i])
-            )
-    for j in range(ny):
-        for i in range(nx):
-            fw = U[j, i - 1] * 0.5 * (T[j, i - 1] + T[j, i]) if i > 0 else 0.0
-            fe = U[j, i] * 0.5 * (T[j, i] + T[j, i + 1]) if i < nx - 1 else 0.0
-            fs = V[j - 1, i] * 0.5 * (T[j - 1, i] + T[j, i]) if j > 0 else 0.0
-            fn = V[j, i] * 0.5 * (T[j, i] + T[j + 1, i]) if j < ny - 1 else 0.0
-            adv_T[j, i] = (fe - fw) / hx + (fn - fs) / hy
-    for j in range(ny):
-        for i in range(1, nx):
-            uw = 0.5 * ((U[j, i - 2] if i > 1 else 0.0) + U[j, i - 1])
-            ue = 0.5 * (U[j, i - 1] + (U[j, i] if i < nx - 1 else 0.0))
-            adv_u[j, i - 1] = (ue * ue - uw * uw) / hx + (
-                corner_uv[j + 1, i] - corner_uv[j, i]
-            ) / hy
-    for j in range(1, ny):
-        for i in range(nx):
-            vs = 0.5 * ((V[j - 2, i] if j > 1 else 0.0) + V[j - 1, i])
-            vn = 0.5 * (V[j - 1, i] + (V[j, i] if j < ny - 1 else 0.0))
-            adv_v[j - 1, i] = (vn * vn - vs * vs) / hy + (
-                corner_uv[j, i + 1] - corner_uv[j, i]
-            ) / hx
+def _temperature_rhs_kernel(Tg, Uf, Vf, adv_old, adv_old2, ab, wall_term, hx, hy, dt, adv, out):
+    """Advection div(u T) into `adv`; T + dt (-AB advection + Lap T / 2) + wall term into out.
 
-
-@numba.njit(cache=True)
-def _rhs_T_kernel(T, adv, adv_old, adv_old2, ab, boundary, ghost, hx, hy, dt, out):
-    """T + dt (-AB advection + Lap T / 2 + wall term); ghost = (left, right, bottom, top)."""
-    ny, nx = T.shape
-    ihx2 = 1.0 / (hx * hx)
-    ihy2 = 1.0 / (hy * hy)
-    for j in range(ny):
-        for i in range(nx):
-            c = T[j, i]
-            w = T[j, i - 1] if i > 0 else ghost[0] * c
-            e = T[j, i + 1] if i < nx - 1 else ghost[1] * c
-            s = T[j - 1, i] if j > 0 else ghost[2] * c
-            n = T[j + 1, i] if j < ny - 1 else ghost[3] * c
-            lap = (w - 2.0 * c + e) * ihx2 + (s - 2.0 * c + n) * ihy2
+    Centred conservative fluxes on the faces; the wall faces carry zero flux (u.n = 0).
+    wall_term = (left, right, bottom, top): dt T_wall / h^2 at a fixed wall (the implicit
+    half of the wall value's contribution to Lap T; the explicit half is in the ghost).
+    """
+    ny = Tg.shape[0] - 2
+    nx = Tg.shape[1] - 2
+    ihx = 1.0 / hx
+    ihy = 1.0 / hy
+    half_ihx2 = 0.5 / (hx * hx)
+    half_ihy2 = 0.5 / (hy * hy)
+    for j in range(1, ny + 1):
+        for i in range(1, nx + 1):
+            c = Tg[j, i]
+            w = Tg[j, i - 1]
+            e = Tg[j, i + 1]
+            s = Tg[j - 1, i]
+            n = Tg[j + 1, i]
+            flux_x = Uf[j, i] * (c + e) - Uf[j, i - 1] * (w + c)
+            flux_y = Vf[j, i] * (c + n) - Vf[j - 1, i] * (s + c)
+            a = 0.5 * (flux_x * ihx + flux_y * ihy)
+            adv[j - 1, i - 1] = a
             out[j, i] = c + dt * (
-                -(ab[0] * adv[j, i] + ab[1] * adv_old[j, i] + ab[2] * adv_old2[j, i])
-                + 0.5 * lap
-                + boundary[j, i]
+                (w - 2.0 * c + e) * half_ihx2
+                + (s - 2.0 * c + n) * half_ihy2
+                - (ab[0] * a + ab[1] * adv_old[j - 1, i - 1] + ab[2] * adv_old2[j - 1, i - 1])
             )
+    for j in range(1, ny + 1):
+        out[j, 1] += wall_term[0]
+        out[j, nx] += wall_term[1]
+    for i in range(1, nx + 1):
+        out[1, i] += wall_term[2]
+        out[ny, i] += wall_term[3]
 
 
 @numba.njit(cache=True)
-def _rhs_u_kernel(U, P, adv, adv_old, adv_old2, ab, ghost_bottom, ghost_top, hx, hy, dt, Pr, out):
-    """u + dt (-AB advection - dp/dx + Pr Lap u / 2) at the interior vertical faces."""
-    ny, m = U.shape
+def _momentum_rhs_kernel(
+    Uf, Vf, P, Tg, T_new, adv_u_old, adv_u_old2, adv_v_old, adv_v_old2, ab, hx, hy, dt, Pr,
+    buoyancy, adv_u, adv_v, out_u, out_v,
+):  # fmt: skip
+    """Advection div(u u), div(u v) into adv_u, adv_v; the momentum right-hand sides:
+
+    u + dt (-AB advection - dp/dx + Pr Lap u / 2) into the interior of out_u, and the
+    same for v plus the buoyancy Pr Ra T(t + dt/2) (mean of old and new T on the face).
+    The product u v lives at the cell corners, zero on the walls (v = 0 on the bottom and
+    top wall faces, u = 0 on the left and right ones).
+    """
+    ny = P.shape[0]
+    nx = P.shape[1]
+    ihx = 1.0 / hx
+    ihy = 1.0 / hy
     ihx2 = 1.0 / (hx * hx)
     ihy2 = 1.0 / (hy * hy)
-    for j in range(ny):
-        for k in range(m):
-            c = U[j, k]
-            w = U[j, k - 1] if k > 0 else 0.0
-            e = U[j, k + 1] if k < m - 1 else 0.0
-            s = U[j - 1, k] if j > 0 else ghost_bottom * c
-            n = U[j + 1, k] if j < ny - 1 else ghost_top * c
-            lap = (w - 2.0 * c + e) * ihx2 + (s - 2.0 * c + n) * ihy2
-            out[j, k] = c + dt * (
-                -(ab[0] * adv[j, k] + ab[1] * adv_old[j, k] + ab[2] * adv_old2[j, k])
-                - (P[j, k + 1] - P[j, k]) / hx
-                + 0.5 * Pr * lap
+    half_Pr = 0.5 * Pr
+    for j in range(1, ny + 1):
+        for i in range(1, nx):
+            c = Uf[j, i]
+            w = Uf[j, i - 1]
+            e = Uf[j, i + 1]
+            s = Uf[j - 1, i]
+            n = Uf[j + 1, i]
+            uv_top = (c + n) * (Vf[j, i] + Vf[j, i + 1])
+            uv_bottom = (s + c) * (Vf[j - 1, i] + Vf[j - 1, i + 1])
+            a = 0.25 * (((c + e) ** 2 - (w + c) ** 2) * ihx + (uv_top - uv_bottom) * ihy)
+            adv_u[j - 1, i - 1] = a
+            out_u[j, i] = c + dt * (
+                half_Pr * ((w - 2.0 * c + e) * ihx2 + (s - 2.0 * c + n) * ihy2)
+                - (P[j - 1, i] - P[j - 1, i - 1]) * ihx
+                - (ab[0] * a + ab[1] * adv_u_old[j - 1, i - 1] + ab[2] * adv_u_old2[j - 1, i - 1])
             )
-
-
-@numba.njit(cache=True)
-def _rhs_v_kernel(
-    V, P, T0, T1, adv, adv_old, adv_old2, ab, ghost_left, ghost_right, hx, hy, dt, Pr, buoyancy, out
-):
-    """v + dt (-AB advection - dp/dy + Pr Lap v / 2 + Pr Ra T(t + dt/2)) on interior faces."""
-    m, nx = V.shape
-    ihx2 = 1.0 / (hx * hx)
-    ihy2 = 1.0 / (hy * hy)
-    for k in range(m):
-        for i in range(nx):
-            c = V[k, i]
-            s = V[k - 1, i] if k > 0 else 0.0
-            n = V[k + 1, i] if k < m - 1 else 0.0
-            w = V[k, i - 1] if i > 0 else ghost_left * c
-            e = V[k, i + 1] if i < nx - 1 else ghost_right * c
-            lap = (w - 2.0 * c + e) * ihx2 + (s - 2.0 * c + n) * ihy2
-            force = buoyancy * 0.25 * (T0[k, i] + T0[k + 1, i] + T1[k, i] + T1[k + 1, i])
-            out[k, i] = c + dt * (
-                -(ab[0] * adv[k, i] + ab[1] * adv_old[k, i] + ab[2] * adv_old2[k, i])
-                - (P[k + 1, i] - P[k, i]) / hy
-                + 0.5 * Pr * lap
+    quarter_buoyancy = 0.25 * buoyancy
+    for k in range(1, ny):
+        for i in range(1, nx + 1):
+            c = Vf[k, i]
+            w = Vf[k, i - 1]
+            e = Vf[k, i + 1]
+            s = Vf[k - 1, i]
+            n = Vf[k + 1, i]
+            uv_right = (Uf[k, i] + Uf[k + 1, i]) * (c + e)
+            uv_left = (Uf[k, i - 1] + Uf[k + 1, i - 1]) * (w + c)
+            a = 0.25 * (((c + n) ** 2 - (s + c) ** 2) * ihy + (uv_right - uv_left) * ihx)
+            adv_v[k - 1, i - 1] = a
+            force = quarter_buoyancy * (Tg[k, i] + Tg[k + 1, i] + T_new[k, i] + T_new[k + 1, i])
+            out_v[k, i] = c + dt * (
+                half_Pr * ((w - 2.0 * c + e) * ihx2 + (s - 2.0 * c + n) * ihy2)
+                - (P[k, i - 1] - P[k - 1, i - 1]) * ihy
+                - (ab[0] * a + ab[1] * adv_v_old[k - 1, i - 1] + ab[2] * adv_v_old2[k - 1, i - 1])
                 + force
             )
 
 
 @numba.njit(cache=True)
+def _padded_divergence_kernel(Uf, Vf, hx, hy, scale, div, scaled):
+    """Divergence of the padded face velocity at the cell centres; `scaled` = scale * div."""
+    ny, nx = div.shape
+    ihx = 1.0 / hx
+    ihy = 1.0 / hy
+    for j in range(ny):
+        for i in range(nx):
+            d = (Uf[j + 1, i + 1] - Uf[j + 1, i]) * ihx + (Vf[j + 1, i + 1] - Vf[j, i + 1]) * ihy
+            div[j, i] = d
+            scaled[j, i] = scale * d
+
+
+@numba.njit(cache=True)
+def _fill_velocity_ghosts(Uf, Vf, ghost_bottom, ghost_top, ghost_left, ghost_right):
+    ny = Uf.shape[0] - 2
+    nx = Vf.shape[1] - 2
+    for i in range(Uf.shape[1]):
+        Uf[0, i] = ghost_bottom * Uf[1, i]
+        Uf[ny + 1, i] = ghost_top * Uf[ny, i]
+    for k in range(Vf.shape[0]):
+        Vf[k, 0] = ghost_left * Vf[k, 1]
+        Vf[k, nx + 1] = ghost_right * Vf[k, nx]
+
+
+@numba.njit(cache=True)
+def _fill_temperature_ghosts(Tg, ghost, wall_value):
+    """Ghost = ghost * T + wall_value: (-1, 2 T_wall) fixed, (+1, 0) insulated."""
+    ny = Tg.shape[0] - 2
+    nx = Tg.shape[1] - 2
+    for j in range(1, ny + 1):
+        Tg[j, 0] = ghost[0] * Tg[j, 1] + wall_value[0]
+        Tg[j, nx + 1] = ghost[1] * Tg[j, nx] + wall_value[1]
+    for i in range(1, nx + 1):
+        Tg[0, i] = ghost[2] * Tg[1, i] + wall_value[2]
+        Tg[ny + 1, i] = ghost[3] * Tg[ny, i] + wall_value[3]
+
+
+@numba.njit(cache=True)
+def _project_kernel(Uf, Vf, P, phi, div_star, dt, hx, hy, Pr):
+    """u -= dt grad phi on the interior faces; rotational update p += phi - (Pr / 2) div u*."""
+    ny, nx = P.shape
+    dt_hx = dt / hx
+    dt_hy = dt / hy
+    for j in range(ny):
+        for i in range(1, nx):
+            Uf[j + 1, i] -= dt_hx * (phi[j, i] - phi[j, i - 1])
+    for k in range(1, ny):
+        for i in range(nx):
+            Vf[k, i + 1] -= dt_hy * (phi[k, i] - phi[k - 1, i])
+    half_Pr = 0.5 * Pr
+    for j in range(ny):
+        for i in range(nx):
+            P[j, i] += phi[j, i] - half_Pr * div_star[j, i]
+
+
+def _max_abs(a: np.ndarray) -> float:
+    """max |a|, NaN if a holds a NaN (numpy's max and min propagate it; vectorised)."""
+    return float(max(a.max(), -a.min()))
+
+
+@numba.njit(cache=True, fastmath=True)
+def _state_diagnostics_kernel(Uf, Vf, Tg, hx, hy):
+    """Sums over the cells: |u_c|^2 (face averages to the centres), max |u_c|^2, T, div^2;
+    and the wall sums of the Nusselt stencil.
+
+    fastmath lets the sums vectorise (a diagnostic, not the state: summation order only).
+    """
+    ny = Tg.shape[0] - 2
+    nx = Tg.shape[1] - 2
+    ihx = 1.0 / hx
+    ihy = 1.0 / hy
+    speed2_sum = 0.0
+    speed2_max = 0.0
+    T_sum = 0.0
+    div2_sum = 0.0
+    for j in range(ny):
+        for i in range(nx):
+            u = 0.5 * (Uf[j + 1, i] + Uf[j + 1, i + 1])
+            v = 0.5 * (Vf[j, i + 1] + Vf[j + 1, i + 1])
+            s2 = u * u + v * v
+            speed2_sum += s2
+            speed2_max = max(speed2_max, s2)
+            T_sum += Tg[j + 1, i + 1]
+            d = (Uf[j + 1, i + 1] - Uf[j + 1, i]) * ihx + (Vf[j + 1, i + 1] - Vf[j, i + 1]) * ihy
+            div2_sum += d * d
+    # The wall-gradient stencil 9 T_1 - T_2 (first and second cell from each wall),
+    # summed along the left, right, bottom and top walls.
+    walls = np.zeros(4)
+    for j in range(1, ny + 1):
+        walls[0] += 9.0 * Tg[j, 1] - Tg[j, 2]
+        walls[1] += 9.0 * Tg[j, nx] - Tg[j, nx - 1]
+    for i in range(1, nx + 1):
+        walls[2] += 9.0 * Tg[1, i] - Tg[2, i]
+        walls[3] += 9.0 * Tg[ny, i] - Tg[ny - 1, i]
+    return speed2_sum, speed2_max, T_sum, div2_sum, walls
+
+
+@numba.njit(cache=True)
 def _divergence_kernel(U, V, hx, hy, out):
+    """Divergence of interior-face arrays U (ny, nx - 1), V (ny - 1, nx); walls zero."""
     ny, nx = out.shape
     for j in range(ny):
         for i in range(nx):
@@ -380,45 +629,51 @@ def _divergence_kernel(U, V, hx, hy, out):
             out[j, i] = (ue - uw) / hx + (vn - vs) / hy
 
 
-@numba.njit(cache=True)
-def _project_kernel(U, V, P, phi, div_star, dt, hx, hy, Pr):
-    """u -= dt grad phi; rotational pressure update p += phi - (Pr / 2) div u*.
-
-    Returns max |u|, max |v| of the projected velocity (inf if any is not finite).
-    """
-    ny, nx = P.shape
-    u_max = 0.0
-    v_max = 0.0
-    finite = True
-    for j in range(ny):
-        for k in range(nx - 1):
-            value = U[j, k] - dt * (phi[j, k + 1] - phi[j, k]) / hx
-            U[j, k] = value
-            u_max = max(u_max, abs(value))
-            finite &= value == value
-    for k in range(ny - 1):
-        for i in range(nx):
-            value = V[k, i] - dt * (phi[k + 1, i] - phi[k, i]) / hy
-            V[k, i] = value
-            v_max = max(v_max, abs(value))
-            finite &= value == value
-    for j in range(ny):
-        for i in range(nx):
-            P[j, i] += phi[j, i] - 0.5 * Pr * div_star[j, i]
-    if not finite:
-        return np.inf, np.inf
-    return u_max, v_max
-
-
 # --------------------------------------------------------------------------- the solver
+
+
+def adams_bashforth_weights(dt: float, previous_dts: Sequence[float], order: int) -> np.ndarray:
+    """Variable-step Adams-Bashforth weights of the last `order` terms, newest first.
+
+    The weights integrate exactly, over [t, t + dt] / dt, the polynomial through
+    the terms at s = 0, -dt_1/dt, -(dt_1 + dt_2)/dt, ... (dt_1 the last step); the
+    first steps use the history there is. Three entries (zero beyond `order`).
+    """
+    order = min(order, 1 + len(previous_dts))
+    if order == 1:
+        return np.array([1.0, 0.0, 0.0])
+    if order == 2:  # the closed form of the general case below
+        ratio = dt / previous_dts[0]
+        return np.array([1.0 + 0.5 * ratio, -0.5 * ratio, 0.0])
+    nodes = [0.0]
+    for previous in previous_dts[: order - 1]:
+        nodes.append(nodes[-1] - previous / dt)
+    weights = np.zeros(3)
+    for i, node in enumerate(nodes):
+        # The Lagrange basis polynomial of node i, as coefficients (lowest power first).
+        coefficients = [1.0]
+        for j, other in enumerate(nodes):
+            if j == i:
+                continue
+            scale = 1.0 / (node - other)
+            shifted = [0.0] * (len(coefficients) + 1)
+            for power, value in enumerate(coefficients):
+                shifted[power + 1] += value * scale
+                shifted[power] -= value * other * scale
+            coefficients = shifted
+        weights[i] = sum(value / (power + 1) for power, value in enumerate(coefficients))
+    return weights
 
 
 class ProjectionSolver:
     """The MAC projection method on one grid problem.
 
-    State: T and P at cell centres, shape (ny, nx); U on the interior vertical
-    faces, shape (ny, nx - 1); V on the interior horizontal faces, shape
-    (ny - 1, nx). The wall faces carry zero normal velocity and are not stored.
+    State (read-only views): T and P at cell centres, shape (ny, nx); U on the
+    interior vertical faces, shape (ny, nx - 1); V on the interior horizontal
+    faces, shape (ny - 1, nx). The wall faces carry zero normal velocity. Inside,
+    the fields are stored padded with their wall and ghost values (see the
+    kernels), double-buffered, so that a step allocates nothing: T, U and V are
+    views into the current buffer, which the step after next overwrites (copy to keep).
     """
 
     def __init__(self, problem: GridProblem, options: Mapping[str, Any] | None = None) -> None:
@@ -437,16 +692,28 @@ class ProjectionSolver:
         self.u_ghost_top = 1.0 if walls["top"].free_slip else -1.0
         self.v_ghost_left = 1.0 if walls["left"].free_slip else -1.0
         self.v_ghost_right = 1.0 if walls["right"].free_slip else -1.0
+        sides = ("left", "right", "bottom", "top")
         fixed = {name: w.fixed_temperature for name, w in walls.items()}
-        self.T_ghost = np.array(
-            [-1.0 if fixed[name] else 1.0 for name in ("left", "right", "bottom", "top")]
-        )
+        wall_T = {name: float(walls[name].temperature) if fixed[name] else 0.0 for name in sides}
+        self.T_ghost = np.array([-1.0 if fixed[name] else 1.0 for name in sides])
+        self._T_ghost_value = np.array([2.0 * wall_T[name] for name in sides])
+        # dt * this: the implicit half of a fixed wall value's part of Lap T.
+        h2 = {"left": self.hx**2, "right": self.hx**2, "bottom": self.hy**2, "top": self.hy**2}
+        self._T_wall_rate = np.array([wall_T[name] / h2[name] for name in sides])
+        # (name or None if insulated, spacing normal to the wall, cells along it).
+        along = {"left": ny, "right": ny, "bottom": nx, "top": nx}
+        self._nusselt_walls = [
+            (name if fixed[name] else None, math.sqrt(h2[name]), along[name]) for name in sides
+        ]
 
         method = self.options["solve"]
+        # u: transformed along y, swept along x (the face axis's DST-I costs about
+        # 1.5 times a cell transform; measured 2026-12-14).
         self.u_solver = _SeparableSolver(
             _face_axis(nx, self.hx),
             _cell_axis(ny, self.hy, self.u_ghost_bottom < 0, self.u_ghost_top < 0),
             method,
+            transform_axis=0,
         )
         self.v_solver = _SeparableSolver(
             _cell_axis(nx, self.hx, self.v_ghost_left < 0, self.v_ghost_right < 0),
@@ -462,37 +729,48 @@ class ProjectionSolver:
             _cell_axis(nx, self.hx, False, False), _cell_axis(ny, self.hy, False, False), method
         )
 
-        # Lap T = Lap_homogeneous T + T_boundary (the wall values through the ghost cells).
-        self.T_boundary = np.zeros((ny, nx))
-        for name, index in (("left", (slice(None), 0)), ("right", (slice(None), -1))):
-            if fixed[name]:
-                self.T_boundary[index] += 2.0 * float(walls[name].temperature) / self.hx**2
-        for name, index in (("bottom", (0, slice(None))), ("top", (-1, slice(None)))):
-            if fixed[name]:
-                self.T_boundary[index] += 2.0 * float(walls[name].temperature) / self.hy**2
-
         self.t = 0.0
         self.steps = 0
         self.dt_previous: float | None = None
         self.first_dt: float | None = None
         # The step limit before shortening to hit an event; dt_growth applies to it.
         self._dt_target: float | None = None
-        self.T = np.array(problem.initial_T(), dtype=np.float64)
-        self.U = np.zeros((ny, nx - 1))
-        self.V = np.zeros((ny - 1, nx))
+        # Two buffers of each padded field: the current state and the one being built.
+        self._Tg = [np.zeros((ny + 2, nx + 2)) for _ in range(2)]
+        self._Uf = [np.zeros((ny + 2, nx + 1)) for _ in range(2)]
+        self._Vf = [np.zeros((ny + 1, nx + 2)) for _ in range(2)]
+        self._Tg[0][1:-1, 1:-1] = problem.initial_T()
+        _fill_temperature_ghosts(self._Tg[0], self.T_ghost, self._T_ghost_value)
+        self._div = np.zeros((ny, nx))
+        self._phi = np.zeros((ny, nx))
         self._speed = (0.0, 0.0)  # max |u|, max |v| of the current velocity
-        # Advection terms of the two previous steps and their step sizes, newest first
-        # (zero before the first step: u = 0 there).
-        zero_terms = (np.zeros((ny, nx)), np.zeros((ny, nx - 1)), np.zeros((ny - 1, nx)))
-        self._adv_history = [zero_terms, zero_terms]
-        self._dt_history: list[float] = []
+        # Advection terms of the previous steps, newest first (zero before the first
+        # step: u = 0 there); each step writes its terms into the oldest buffer.
         self._ab_order = ADAMS_BASHFORTH_ORDER[self.options["scheme"]]
-        self._corner_uv = np.zeros((ny + 1, nx + 1))  # zero on the walls, written inside
+        shapes = ((ny, nx), (ny, nx - 1), (ny - 1, nx))
+        self._adv_history = [
+            tuple(np.zeros(shape) for shape in shapes) for _ in range(self._ab_order)
+        ]
+        self._dt_history: list[float] = []
         # Initial pressure: the projection of the initial buoyancy (u = 0 at t = 0), so
         # that the incremental projection starts from a consistent pressure.
+        T = self.T
         force = np.zeros((ny + 1, nx))
-        force[1:-1] = self.buoyancy * 0.5 * (self.T[:-1] + self.T[1:])
-        self.P = self.p_solver.poisson((force[1:] - force[:-1]) / self.hy)
+        force[1:-1] = self.buoyancy * 0.5 * (T[:-1] + T[1:])
+        self.P = self.p_solver.poisson(np.ascontiguousarray((force[1:] - force[:-1]) / self.hy))
+
+    # -- state views
+    @property
+    def T(self) -> np.ndarray:
+        return self._Tg[0][1:-1, 1:-1]
+
+    @property
+    def U(self) -> np.ndarray:
+        return self._Uf[0][1:-1, 1:-1]
+
+    @property
+    def V(self) -> np.ndarray:
+        return self._Vf[0][1:-1, 1:-1]
 
     # -- time step
     def stable_dt(self) -> float:
@@ -520,95 +798,49 @@ class ProjectionSolver:
             dt = min(dt, self.options["dt_max"])
         return dt
 
-    def _adams_bashforth(self, dt: float) -> np.ndarray:
-        """Variable-step Adams-Bashforth weights of the advection terms, newest first.
-
-        The weights integrate exactly, over [t, t + dt] / dt, the polynomial through
-        the last `order` terms (at s = 0, -dt_1/dt, ...); the first steps use the
-        history there is.
-        """
-        order = min(self._ab_order, 1 + len(self._dt_history))
-        nodes = -np.concatenate([[0.0], np.cumsum(self._dt_history[: order - 1])]) / dt
-        powers = np.arange(order)
-        vandermonde = nodes[None, :] ** powers[:, None]
-        weights = np.zeros(3)
-        weights[:order] = np.linalg.solve(vandermonde, 1.0 / (powers + 1.0))
-        return weights
-
     def step(self, dt: float) -> None:
         """Advance by dt (AB advection, CN diffusion and buoyancy, incremental projection)."""
         hx, hy, Pr = self.hx, self.hy, self.Pr
-        ab = self._adams_bashforth(dt)
-        adv_T = np.empty_like(self.T)
-        adv_u = np.empty_like(self.U)
-        adv_v = np.empty_like(self.V)
-        _advection_kernel(self.U, self.V, self.T, hx, hy, self._corner_uv, adv_T, adv_u, adv_v)
-        (T_adv1, u_adv1, v_adv1), (T_adv2, u_adv2, v_adv2) = self._adv_history
+        ab = adams_bashforth_weights(dt, self._dt_history, self._ab_order)
+        T_old, T_new = self._Tg
+        U_old, U_new = self._Uf
+        V_old, V_new = self._Vf
+        history = self._adv_history
+        adv_T, adv_u, adv_v = history[-1]  # the oldest terms: overwritten by this step's
+        old, old2 = history[0], history[1 if self._ab_order > 2 else 0]
 
         # Temperature: (I - dt/2 L) T1 = T0 + dt (-AB adv + L T0 / 2 + wall term).
-        rhs_T = np.empty_like(self.T)
-        _rhs_T_kernel(
-            self.T,
-            adv_T,
-            T_adv1,
-            T_adv2,
-            ab,
-            self.T_boundary,
-            self.T_ghost,
-            hx,
-            hy,
-            dt,
-            rhs_T,
-        )
-        T_new = self.T_solver.helmholtz(rhs_T, 0.5 * dt)
+        _temperature_rhs_kernel(
+            T_old, U_old, V_old, old[0], old2[0], ab, dt * self._T_wall_rate, hx, hy, dt,
+            adv_T, T_new,
+        )  # fmt: skip
+        self.T_solver.helmholtz(T_new[1:-1, 1:-1], 0.5 * dt)
+        _fill_temperature_ghosts(T_new, self.T_ghost, self._T_ghost_value)
 
         # Momentum, with the buoyancy at t + dt/2 (mean of T0 and T1 on the v faces).
-        rhs_u = np.empty_like(self.U)
-        _rhs_u_kernel(
-            self.U,
-            self.P,
-            adv_u,
-            u_adv1,
-            u_adv2,
-            ab,
-            self.u_ghost_bottom,
-            self.u_ghost_top,
-            hx,
-            hy,
-            dt,
-            Pr,
-            rhs_u,
-        )
-        rhs_v = np.empty_like(self.V)
-        _rhs_v_kernel(
-            self.V,
-            self.P,
-            self.T,
-            T_new,
-            adv_v,
-            v_adv1,
-            v_adv2,
-            ab,
-            self.v_ghost_left,
-            self.v_ghost_right,
-            hx,
-            hy,
-            dt,
-            Pr,
-            self.buoyancy,
-            rhs_v,
-        )
-        U_star = self.u_solver.helmholtz(rhs_u, 0.5 * Pr * dt)
-        V_star = self.v_solver.helmholtz(rhs_v, 0.5 * Pr * dt)
+        _momentum_rhs_kernel(
+            U_old, V_old, self.P, T_old, T_new, old[1], old2[1], old[2], old2[2], ab, hx, hy,
+            dt, Pr, self.buoyancy, adv_u, adv_v, U_new, V_new,
+        )  # fmt: skip
+        self.u_solver.helmholtz(U_new[1:-1, 1:-1], 0.5 * Pr * dt)
+        self.v_solver.helmholtz(V_new[1:-1, 1:-1], 0.5 * Pr * dt)
 
         # Projection: L phi = div u* / dt; u = u* - dt grad phi (div u = 0 to round-off);
         # rotational pressure update p^{n+1/2} = p^{n-1/2} + phi - (Pr / 2) div u*.
-        div_star = self.divergence(U_star, V_star)
-        phi = self.p_solver.poisson(div_star * (1.0 / dt))
-        self._speed = _project_kernel(U_star, V_star, self.P, phi, div_star, dt, hx, hy, Pr)
+        _padded_divergence_kernel(U_new, V_new, hx, hy, 1.0 / dt, self._div, self._phi)
+        self.p_solver.poisson(self._phi)
+        _project_kernel(U_new, V_new, self.P, self._phi, self._div, dt, hx, hy, Pr)
+        _fill_velocity_ghosts(
+            U_new, V_new, self.u_ghost_bottom, self.u_ghost_top, self.v_ghost_left,
+            self.v_ghost_right,
+        )  # fmt: skip
 
-        self.U, self.V, self.T = U_star, V_star, T_new
-        self._adv_history = [(adv_T, adv_u, adv_v), self._adv_history[0]]
+        # The ghosts are +-(interior values) and the walls zero: the max is the interior's.
+        self._speed = (_max_abs(U_new), _max_abs(V_new))
+        self._Tg.reverse()
+        self._Uf.reverse()
+        self._Vf.reverse()
+        self._adv_history = [history[-1], *history[:-1]]
         self._dt_history = [dt, *self._dt_history[:1]]
         if self.first_dt is None:
             self.first_dt = dt
@@ -634,17 +866,45 @@ class ProjectionSolver:
     # -- derived fields
     def divergence(self, U: np.ndarray | None = None, V: np.ndarray | None = None) -> np.ndarray:
         """Discrete divergence at cell centres (of the current velocity by default)."""
+        out = np.empty_like(self.T)
+        if U is None and V is None:
+            scaled = np.empty_like(out)
+            _padded_divergence_kernel(self._Uf[0], self._Vf[0], self.hx, self.hy, 1.0, out, scaled)
+            return out
         U = self.U if U is None else U
         V = self.V if V is None else V
-        out = np.empty_like(self.T)
         _divergence_kernel(U, V, self.hx, self.hy, out)
+        return out
+
+    def diagnostics(self) -> dict[str, float]:
+        """The DESIGN section 7 diagnostics of the current state, and divergence_rms.
+
+        The same quantities as reference.grid.grid_diagnostics of the cell-centred
+        velocity (tested to round-off), summed in one pass over the faces.
+        """
+        problem = self.problem
+        speed2_sum, speed2_max, T_sum, div2_sum, wall_sums = _state_diagnostics_kernel(
+            self._Uf[0], self._Vf[0], self._Tg[0], self.hx, self.hy
+        )
+        cell_area = self.hx * self.hy
+        ke = 0.5 * speed2_sum * cell_area
+        out = {
+            "kinetic_energy": ke,
+            "vrms": math.sqrt(2.0 * ke / (problem.scene.Lx * problem.scene.Ly)),
+            "max_speed": math.sqrt(speed2_max),
+            "heat_content": T_sum * cell_area,
+        }
+        # reference.grid.wall_nusselt: -mean((-8 T_wall + 9 T_1 - T_2) / (3 h)).
+        for k, (name, h, n) in enumerate(self._nusselt_walls):
+            if name is not None:
+                tw = float(problem.wall(name).temperature)
+                out[f"nusselt_{name}"] = -(wall_sums[k] / n - 8.0 * tw) / (3.0 * h)
+        out["divergence_rms"] = math.sqrt(div2_sum / (problem.nx * problem.ny))
         return out
 
     def face_velocity(self) -> tuple[np.ndarray, np.ndarray]:
         """u on all vertical faces (ny, nx + 1) and v on all horizontal faces (ny + 1, nx)."""
-        U = np.pad(self.U, ((0, 0), (1, 1)))
-        V = np.pad(self.V, ((1, 1), (0, 0)))
-        return U, V
+        return self._Uf[0][1:-1].copy(), self._Vf[0][:, 1:-1].copy()
 
     def cell_velocity(self) -> tuple[np.ndarray, np.ndarray]:
         """u and v averaged from the faces to the cell centres (second order)."""
@@ -693,31 +953,26 @@ def run_projection(
     last_dt = math.nan
 
     def record(t: float) -> None:
-        u, v = solver.cell_velocity()
         if t in out_set:
+            u, v = solver.cell_velocity()
             fields["u"].append(u)
             fields["v"].append(v)
             fields["p"].append(solver.P.copy())
             fields["T"].append(solver.T.copy())
         if t in diag_set:
-            values = grid_diagnostics(problem, u, v, solver.T)
+            values = solver.diagnostics()
             values["dt"] = last_dt
-            values["divergence_rms"] = float(np.sqrt(np.mean(solver.divergence() ** 2)))
             for name, value in values.items():
                 diagnostics.setdefault(name, []).append(value)
 
     start = wallclock.perf_counter()
-    bar = tqdm(
-        total=scene.end_time,
-        disable=not progress,
-        desc=f"projection {scene.name} {problem.nx}x{problem.ny}",
-        unit="t",
-        bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} [{elapsed}<{remaining}]",
+    bar = run_bar(
+        scene.end_time, f"projection {scene.name} {problem.nx}x{problem.ny}", enabled=progress
     )
     with bar:
 
         def on_step(dt: float) -> None:
-            bar.update(dt)
+            advance_to(bar, solver.t)  # solver.t is set before on_step is called
 
         for t_event in events:
             t_event = float(t_event)

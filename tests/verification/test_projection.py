@@ -13,8 +13,9 @@ import math
 import numpy as np
 import pytest
 
+import reference.projection as projection
 from mps.scene import SceneError, load_scene, loads_scene
-from reference.grid import UnsupportedScene, grid_problem
+from reference.grid import UnsupportedScene, grid_diagnostics, grid_problem
 from reference.projection import ProjectionOptionError, ProjectionSolver, run_projection
 from tests.analytic_scenes import scene_text
 
@@ -195,3 +196,119 @@ def test_bad_options_name_the_option(options, match):
 def test_bad_scene_override_is_a_scene_error():
     with pytest.raises(SceneError):
         load_scene("hot_blob", ["physics.Pr=-1"])
+
+
+# --------------------------------------------------------------------------- solver parts
+
+
+def _dense_second_difference(axis) -> np.ndarray:
+    """The 1-D operator an _Axis diagonalises, as a dense matrix (ghosts folded in)."""
+    n = axis.eigenvalues.size
+    D = (np.diag(np.full(n - 1, 1.0), -1) + np.diag(np.full(n - 1, 1.0), 1)) - 2.0 * np.eye(n)
+    D[0, 0] += axis.lo_ghost
+    D[-1, -1] += axis.hi_ghost
+    return D / axis.h**2
+
+
+def _dense_laplacian(x_axis, y_axis) -> np.ndarray:
+    nx, ny = x_axis.eigenvalues.size, y_axis.eigenvalues.size
+    return np.kron(np.eye(ny), _dense_second_difference(x_axis)) + np.kron(
+        _dense_second_difference(y_axis), np.eye(nx)
+    )
+
+
+AXES = {
+    "DD": lambda n, h: projection._cell_axis(n, h, True, True),
+    "NN": lambda n, h: projection._cell_axis(n, h, False, False),
+    "DN": lambda n, h: projection._cell_axis(n, h, True, False),
+    "ND": lambda n, h: projection._cell_axis(n, h, False, True),
+    "face": lambda n, h: projection._face_axis(n + 1, h),
+}
+
+
+@pytest.mark.parametrize("x_kind", sorted(AXES))
+@pytest.mark.parametrize("y_kind", ["DD", "ND", "face"])
+@pytest.mark.parametrize(
+    ("method", "transform_axis"), [("tridiagonal", 1), ("tridiagonal", 0), ("transform", 1)]
+)
+def test_separable_helmholtz_solves_the_discrete_system(
+    x_kind, y_kind, method, transform_axis, rng
+):
+    """(I - c L) x = r to round-off for every boundary pair and both sweep directions.
+
+    Measured residuals 1e-15 relative (2026-12-14); bound 1e-12. The strided view is
+    how the solver passes its padded fields.
+    """
+    nx, ny, hx, hy = 9, 7, 1.0 / 9, 1.4 / 7
+    x_axis, y_axis = AXES[x_kind](nx, hx), AXES[y_kind](ny, hy)
+    solver = projection._SeparableSolver(x_axis, y_axis, method, transform_axis)
+    L = _dense_laplacian(x_axis, y_axis)
+    for c in (3e-3, 0.2, 3e-3):  # a repeated c reuses the cached factors
+        padded = np.zeros((ny + 2, nx + 2))
+        rhs = rng.standard_normal((ny, nx))
+        padded[1:-1, 1:-1] = rhs
+        x = solver.helmholtz(padded[1:-1, 1:-1], c)
+        residual = (np.eye(nx * ny) - c * L) @ x.ravel() - rhs.ravel()
+        assert np.max(np.abs(residual)) < 1e-12 * np.max(np.abs(rhs))
+        assert np.shares_memory(x, padded)  # solved in place
+        assert np.all(padded[0] == 0.0) and np.all(padded[:, 0] == 0.0)
+
+
+@pytest.mark.parametrize("method", ["tridiagonal", "transform"])
+def test_pure_neumann_poisson_solves_compatible_data_with_zero_mean(method, rng):
+    """L x = r for mean-free r (as div u* is: the walls carry no flux), mean(x) = 0.
+
+    Measured 1e-14 relative (2026-12-14); bound 1e-10.
+    """
+    nx, ny = 10, 6
+    x_axis = projection._cell_axis(nx, 1.0 / nx, False, False)
+    y_axis = projection._cell_axis(ny, 0.6 / ny, False, False)
+    solver = projection._SeparableSolver(x_axis, y_axis, method)
+    rhs = rng.standard_normal((ny, nx))
+    rhs -= rhs.mean()
+    x = solver.poisson(rhs.copy())
+    residual = _dense_laplacian(x_axis, y_axis) @ x.ravel() - rhs.ravel()
+    scale = np.max(np.abs(rhs))
+    assert np.max(np.abs(residual)) < 1e-10 * scale
+    assert abs(x.mean()) < 1e-12 * np.max(np.abs(x))
+
+
+def test_adams_bashforth_weights():
+    """Constant steps give the textbook weights; the first steps use the history there is."""
+    np.testing.assert_allclose(projection.adams_bashforth_weights(0.1, [], 2), [1, 0, 0])
+    np.testing.assert_allclose(
+        projection.adams_bashforth_weights(0.1, [0.1], 2), [1.5, -0.5, 0], rtol=1e-14
+    )
+    np.testing.assert_allclose(
+        projection.adams_bashforth_weights(0.1, [0.1, 0.1], 3),
+        np.array([23.0, -16.0, 5.0]) / 12.0,
+        rtol=1e-14,
+    )
+    # Variable step AB2: 1 + r/2 and -r/2 with r = dt / dt_previous.
+    np.testing.assert_allclose(
+        projection.adams_bashforth_weights(0.2, [0.1], 2), [2.0, -1.0, 0], rtol=1e-14
+    )
+
+
+def test_fused_diagnostics_equal_the_shared_definitions():
+    """ProjectionSolver.diagnostics (one pass over the faces) against reference.grid's
+    grid_diagnostics of the cell-centred state, on a state with flow in it, mixed walls.
+    Measured agreement 1e-16 relative (2026-12-14); bound 1e-12."""
+    scene = load_scene(
+        "hot_blob", ['walls.left.velocity="free-slip"', 'walls.top.temperature="insulated"']
+    )
+    solver = ProjectionSolver(grid_problem(scene, (12, 10)))
+    solver.advance_to(0.002)
+    u, v = solver.cell_velocity()
+    expected = grid_diagnostics(solver.problem, u, v, solver.T)
+    expected["divergence_rms"] = float(np.sqrt(np.mean(solver.divergence() ** 2)))
+    got = solver.diagnostics()
+    assert set(got) == set(expected)
+    assert expected["max_speed"] > 1.0
+    # The divergence is round-off (about 6e-14 here): compared on the scale of u / h.
+    divergence_scale = expected["max_speed"] / solver.hx
+    assert got.pop("divergence_rms") == pytest.approx(
+        expected.pop("divergence_rms"), abs=1e-12 * divergence_scale
+    )
+    for name, value in expected.items():
+        assert got[name] == pytest.approx(value, rel=1e-12), name

@@ -25,6 +25,8 @@ def test_bench_table_on_small_grids(tmp_path, monkeypatch):
     rows = list(csv.DictReader((tmp_path / "bench" / "references.csv").open()))
     projection = [r for r in rows if r["solver"] == "projection"]
     assert [int(r["nx"]) for r in projection] == [16, 32]
+    assert all(float(r["cpu_s"]) > 0.0 for r in projection)
+    assert all(r["cpu_s"] == "" for r in rows if r["solver"] == "fipy")  # skipped: not run
     # The 32 run is a level of the reference ladder: its error is the 32-64 difference,
     # and the 16 -> 32 order is about 2 (measured 2.0 on the 16 grid; bound 1.5).
     assert float(projection[1]["T_rms_error"]) < float(projection[0]["T_rms_error"])

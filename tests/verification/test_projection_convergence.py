@@ -92,12 +92,12 @@ def test_bad_levels_and_files_are_refused(tmp_path):
 def test_hot_blob_converges_at_second_order_on_finer_grids(tmp_path):
     """Levels 100, 200, 400 (the fast test's ladder, finer).
 
-    Measured 2026-12-14: order 2.06 at t = 0.0025 and 2.05 at t = 0.005; Richardson
-    rms error of the 400 level 3.37e-5 (the 200/400/800 ladder puts it at 2.7e-5 +
-    0.9e-5). Bounds: order in [1.8, 2.3]; error < 1.5 x measured.
+    Measured 2026-12-14 (default cfl 0.6): order 2.16 at t = 0.0025 and 2.11 at
+    t = 0.005; Richardson rms error of the 400 level 3.09e-5 (with cfl 0.5: 2.06,
+    2.05 and 3.37e-5). Bounds: order in [1.8, 2.3]; error < 1.5 x measured.
     """
     path = make_converged_reference(tmp_path / "ref.nc", levels=(100, 200, 400), progress=False)
     ref = load_converged_reference(path)
     orders = ref.T_observed_order.sel(time=[0.0025, 0.005]).values
     assert np.all((orders >= 1.8) & (orders <= 2.3)), orders
-    assert float(ref.T_error_rms.sel(time=0.005)) < 1.5 * 3.37e-5
+    assert float(ref.T_error_rms.sel(time=0.005)) < 1.5 * 3.09e-5
