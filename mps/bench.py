@@ -1,9 +1,11 @@
 """Benchmark of the MPS core on hot_blob (a benchmark, not a test): `make bench`.
 
-For each particle count: wall time per phase per step, steps per second, the
+For each particle count: wall and CPU time per phase per step, steps per second, the
 time of one product with the step's own pressure matrix and the step time as
-a multiple of it; Numba compile time cold (empty cache, in a subprocess) and
-cached; the full hot_blob run at N = 2500. Results go to mps.md and mps.csv.
+a multiple of it; the pressure solve's CG iterations per step, its CPU (set-up + solve)
+per step in such products, the CPU of one AMG build and the rebuilds in the measured
+steps; Numba compile time cold (empty cache, in a subprocess) and cached; the full
+hot_blob run at N = 2500. Results go to mps.md and mps.csv.
 Timings are wall times on whatever else the machine is running; the load
 average at the start and end is recorded beside them.
 """
@@ -70,8 +72,13 @@ def measure_steps(n: int, steps: int, warmup: int = 2) -> dict[str, float]:
     typical_dt = stepper.options.courant * stepper.system.l0 / TYPICAL_SPEED
     for _ in range(warmup):
         state = stepper.step(state, min(stepper.stable_dt(state), typical_dt))
-    stepper.timer.seconds.clear()
-    stepper.timer.calls.clear()
+    timer = stepper.timer
+    # CPU of one AMG set-up, from the builds of the warm-up steps (at least the first).
+    setup_cpu = timer.cpu_seconds.get("ppe_setup", 0.0) / max(timer.calls.get("ppe_setup", 0), 1)
+    rebuilds_before = getattr(stepper.pressure, "rebuilds", 0)
+    timer.seconds.clear()
+    timer.cpu_seconds.clear()
+    timer.calls.clear()
     iterations = []
     t0 = time.perf_counter()
     c0 = time.process_time()
@@ -83,12 +90,16 @@ def measure_steps(n: int, steps: int, warmup: int = 2) -> dict[str, float]:
     A = stepper.last_pressure_matrix
     v = np.ones(A.shape[0])
     reps = max(5, int(2e7 // max(A.nnz, 1)))
-    t1 = time.perf_counter()
-    c1 = time.process_time()
-    for _ in range(reps):
-        A @ v
-    matvec = (time.perf_counter() - t1) / reps
-    matvec_cpu = (time.process_time() - c1) / reps
+    walls, cpus = [], []
+    for _ in range(5):  # the median of five batches: one slow batch on a shared machine
+        t1 = time.perf_counter()
+        c1 = time.process_time()
+        for _ in range(reps):
+            A @ v
+        walls.append((time.perf_counter() - t1) / reps)
+        cpus.append((time.process_time() - c1) / reps)
+    matvec = float(np.median(walls))
+    matvec_cpu = float(np.median(cpus))
     row = {
         "particles": n,
         "total_particles": stepper.system.n_total,
@@ -105,9 +116,19 @@ def measure_steps(n: int, steps: int, warmup: int = 2) -> dict[str, float]:
         "matvec_cpu_s": matvec_cpu,
         "step_in_matvecs_cpu": step_cpu / matvec_cpu,
     }
+    ppe_cpu = (
+        timer.cpu_seconds.get("ppe_setup", 0.0) + timer.cpu_seconds.get("ppe_solve", 0.0)
+    ) / steps
+    row["ppe_cpu_s"] = ppe_cpu
+    row["ppe_in_matvecs_cpu"] = ppe_cpu / matvec_cpu
+    row["amg_build_cpu_s"] = setup_cpu
+    row["amg_build_in_matvecs_cpu"] = setup_cpu / matvec_cpu
+    row["ppe_rebuilds"] = getattr(stepper.pressure, "rebuilds", 0) - rebuilds_before
     for phase in PHASES:
-        row[f"{phase}_s"] = stepper.timer.seconds.get(phase, 0.0) / steps
+        row[f"{phase}_s"] = timer.seconds.get(phase, 0.0) / steps
+        row[f"{phase}_cpu_s"] = timer.cpu_seconds.get(phase, 0.0) / steps
     row["other_s"] = step_time - sum(row[f"{p}_s"] for p in PHASES)
+    row["other_cpu_s"] = step_cpu - sum(row[f"{p}_cpu_s"] for p in PHASES)
     return row
 
 
@@ -154,7 +175,10 @@ def full_run(n: int = 2500) -> dict[str, float]:
         "wall_s": wall,
         "cpu_s": time.process_time() - c0,
         "steps": int(ds.attrs["steps"]),
-        "ppe_iterations_mean": float(np.nanmean(ds.ppe_iterations.values[1:])),
+        # Over every step (the ppe_iterations variable holds only the diagnostics samples).
+        "ppe_iterations_mean": float(ds.attrs["ppe_iterations_mean"]),
+        "ppe_residual_max": float(ds.attrs["ppe_residual_max"]),
+        "amg_rebuilds": int(ds.attrs.get("amg_rebuilds", -1)),
     }
 
 
@@ -201,13 +225,25 @@ def run_bench(out_dir: Path, quick: bool = False) -> Path:
         "",
         "Phase columns are milliseconds per step (wall).",
         "",
-        "| N | step CPU (s) | matvec CPU (ms) | step / matvec (CPU) |",
-        "|---|---|---|---|",
+        "| N | step CPU (s) | matvec CPU (ms) | step / matvec (CPU) | PPE its | "
+        "PPE solve / matvec (CPU) | AMG set-up (ms, matvecs) | AMG rebuilds in the steps | "
+        + " | ".join(p.replace("_", " ") for p in PHASES)
+        + " | other |",
+        "|" + "---|" * (9 + len(PHASES)),
         *(
             f"| {r['particles']} | {r['step_cpu_s']:.4f} | {1e3 * r['matvec_cpu_s']:.3f} | "
-            f"{r['step_in_matvecs_cpu']:.0f} |"
+            f"{r['step_in_matvecs_cpu']:.0f} | {r['ppe_iterations_mean']:.1f} | "
+            f"{r['ppe_in_matvecs_cpu']:.1f} | {1e3 * r['amg_build_cpu_s']:.1f} "
+            f"({r['amg_build_in_matvecs_cpu']:.0f}) | {r['ppe_rebuilds']} of "
+            f"{r['steps_measured']} | "
+            + " | ".join(f"{1e3 * r[f'{p}_cpu_s']:.1f}" for p in PHASES)
+            + f" | {1e3 * r['other_cpu_s']:.1f} |"
             for r in rows
         ),
+        "",
+        "CPU table: phase columns are CPU milliseconds per step; the PPE solve column is the "
+        "CPU of ppe_setup + ppe_solve per step over the CPU of one product with the step's "
+        "pressure matrix; AMG set-up is the CPU of one hierarchy build (from the warm-up steps).",
         "",
         f"Numba compile (import + 2 steps at N = 400): cold {cold:.1f} s, cached {cached:.1f} s.",
         "",
@@ -222,8 +258,11 @@ def run_bench(out_dir: Path, quick: bool = False) -> Path:
         f"{'yes' if by_n[40000]['step_in_matvecs'] <= 50 else 'no'} |",
         f"| the same on CPU time | {by_n[40000]['step_in_matvecs_cpu']:.0f} | "
         f"{'yes' if by_n[40000]['step_in_matvecs_cpu'] <= 50 else 'no'} |",
+        f"| (of which the PPE set-up + solve, CPU) | {by_n[40000]['ppe_in_matvecs_cpu']:.0f} | - |",
         f"| hot_blob N = 2500 to t = 0.005 under 5 s after compilation | {run['wall_s']:.1f} s "
-        f"({run['steps']} steps, mean PPE iterations {run['ppe_iterations_mean']:.1f}) | "
+        f"({run['steps']} steps, mean PPE iterations {run['ppe_iterations_mean']:.1f}, "
+        f"{run['amg_rebuilds']} AMG builds, largest PPE residual "
+        f"{run['ppe_residual_max']:.1e}) | "
         f"{'yes' if run['wall_s'] < 5.0 else 'no'} |",
         f"| the same on CPU time | {run['cpu_s']:.1f} s | "
         f"{'yes' if run['cpu_s'] < 5.0 else 'no'} |",

@@ -4,7 +4,8 @@ The pressure matrix is a graph Laplacian (singular: constants). The right-hand s
 and every preconditioner output are projected to zero mean, which makes the system
 consistent and CG well defined; the mean of the solution is zero. The AMG
 preconditioner is built on the matrix without its weakest couplings (see
-PRECONDITIONER_RADIUS); CG iterates on the full matrix.
+PRECONDITIONER_RADIUS and AMG_OPTIONS) and reused while it stays good; CG iterates on
+the full matrix from an extrapolated start (see EXTRAPOLATE).
 """
 
 from __future__ import annotations
@@ -20,6 +21,28 @@ from mps.timing import Timer
 # iterations it needed right after the last rebuild (plus a small slack).
 AMG_GROWTH = 1.5
 AMG_SLACK = 3
+# Smoothed aggregation on the PRECONDITIONER_RADIUS matrix. theta = 0.05 of sqrt(a_ii a_jj)
+# makes only pairs closer than about 1.6 l0 (lattice neighbours and diagonals) strong, so
+# aggregates are about 3 x 3 particles; pyamg's default (theta = 0, every kept pair strong)
+# built aggregates of about 25 and a weaker coarse correction. Measured on hot_blob
+# (2026-12-14, bench steps, CPU time, old and new in one process; with csr_hierarchy and
+# the extrapolated start): PPE iterations 11.9 -> 9.8, 10.2 -> 7.8, 13.7 -> 8.3 and PPE CPU
+# per step 8.1 -> 7.5, 22.0 -> 18.7, 141 -> 83 ms at N = 2500, 10,000, 40,000; at 160,000
+# 14 -> 9 iterations, 46 -> 29 fine-matrix products per solve. The constant vector is the exact
+# null space of the matrix (rows sum to zero), so pyamg's candidate improvement (Gauss-Seidel
+# sweeps on it) only costs set-up time. max_coarse = 200 keeps the dense pseudo-inverse of
+# the coarsest level small (at N = 2500: 280 unknowns with 500, a third level with 200).
+AMG_OPTIONS = {
+    "symmetry": "hermitian",
+    "strength": ("symmetric", {"theta": 0.05}),
+    "improve_candidates": None,
+    "max_coarse": 200,
+    # One forward and one backward Gauss-Seidel sweep keep the V-cycle symmetric; measured
+    # 15 % faster per solve than pyamg's default symmetric sweeps (13 vs 9 iterations at
+    # half the smoothing cost).
+    "presmoother": ("gauss_seidel", {"sweep": "forward"}),
+    "postsmoother": ("gauss_seidel", {"sweep": "backward"}),
+}
 # The AMG preconditioner of the pressure equation is built on the pressure matrix
 # restricted to pairs closer than this many l0 (CG iterates on the full matrix, to the
 # same tolerance). Measured on hot_blob (CPU time, 2026-12-14): at N = 2500 the full
@@ -27,10 +50,56 @@ AMG_SLACK = 3
 # 2.5 l0 (20 per row) 11 and 8.0 ms; at N = 40,000 19 and 230 ms against 14 and 138 ms,
 # AMG set-up 276 against 147 ms (3.0 l0 and 2.1 l0 were no better).
 PRECONDITIONER_RADIUS = 2.5
+AMG_SEED = 20261214  # for pyamg's random Lanczos start vectors (see _preconditioner)
+# Start CG from the linear extrapolation of the last two solutions (see initial_guess).
+# Measured on hot_blob N = 2500 to t = 0.005 (2026-12-14): 12.39 -> 11.87 iterations per
+# step; 7.92 -> 7.67 over 12 steps at N = 40,000. After the start-up steps the solution
+# changes mostly at the particle scale from step to step: at N = 2500 (steps 20-50) the
+# previous solution leaves 10 % of the residual, the extrapolation 8 %, a Galerkin fit over
+# the last 2-8 solutions 6-8 %; at N = 40,000 (steps 80-90) 15 %, 12 % and 11 %. Not
+# worth the fit's products with the new matrix (it helps only while the flow starts:
+# 2 % -> 1e-4 at N = 40,000, steps 10-22).
+EXTRAPOLATE = True
 
 
 def _project(v: np.ndarray) -> np.ndarray:
     return v - v.mean()
+
+
+def seeded_aggregation_solver(matrix: sp.csr_matrix, **options):
+    """pyamg's smoothed-aggregation hierarchy of `matrix`, reproducibly, with CSR levels.
+
+    pyamg estimates spectral radii (for the smoothing of P) by Lanczos from
+    np.random.rand: a fixed seed makes the hierarchy a function of the matrix alone (a
+    resumed run builds the same one as an uninterrupted run); the caller's global random
+    state is restored.
+    """
+    import pyamg
+
+    saved = np.random.get_state()  # noqa: NPY002 (pyamg draws from the global state)
+    np.random.seed(AMG_SEED)  # noqa: NPY002
+    try:
+        ml = pyamg.smoothed_aggregation_solver(matrix, **options)
+    finally:
+        np.random.set_state(saved)  # noqa: NPY002
+    csr_hierarchy(ml)
+    return ml
+
+
+def csr_hierarchy(ml) -> None:
+    """Store every level's A, P and R of a pyamg hierarchy as float64 CSR, in place.
+
+    pyamg keeps the coarse levels of smoothed aggregation as 1 x 1 block BSR, whose
+    Gauss-Seidel kernel is ten times slower per nonzero than the CSR one: at N = 40,000
+    the 33,000 nonzeros of level 1 cost 0.7 fine-matrix products per V-cycle (measured
+    2026-12-14), a quarter of the cycle. Same operator; the Gauss-Seidel update divides by
+    the diagonal instead of multiplying by its inverse (rounding-level differences).
+    """
+    for level in ml.levels:
+        level.A = sp.csr_matrix(level.A, dtype=np.float64)
+        if hasattr(level, "P"):
+            level.P = sp.csr_matrix(level.P, dtype=np.float64)
+            level.R = sp.csr_matrix(level.R, dtype=np.float64)
 
 
 class _VCycle:
@@ -91,33 +160,58 @@ class PressureSolver:
         self._ml = None
         self._baseline: int | None = None
         self._last_iterations = 0
+        self._history: list[np.ndarray] = []  # the last two solutions, oldest first
         self.force_rebuild = True
         self.rebuilds = 0
+        self.extrapolate = EXTRAPOLATE
+
+    @property
+    def force_rebuild(self) -> bool:
+        """Rebuild the hierarchy at the next solve; setting it also forgets the solution
+        history, so the first solve after a checkpoint is the same in a resumed run."""
+        return self._force_rebuild
+
+    @force_rebuild.setter
+    def force_rebuild(self, value: bool) -> None:
+        self._force_rebuild = bool(value)
+        if value:
+            self._history = []
+
+    def initial_guess(self, x0: np.ndarray) -> np.ndarray:
+        """x0, or 2 q_n - q_(n-1) when x0 is this solver's last solution q_n.
+
+        The extrapolation is in q = dt^2 p, the unknown of the equation; any other x0
+        (a new run, a state from a file) starts the history again.
+        """
+        history = self._history
+        if (
+            self.extrapolate
+            and len(history) == 2
+            and history[1].shape == x0.shape
+            and np.array_equal(history[1], x0)
+        ):
+            return 2.0 * history[1] - history[0]
+        if not (history and history[-1].shape == x0.shape and np.array_equal(history[-1], x0)):
+            self._history = []
+        return x0
 
     def _preconditioner(self, A: sp.csr_matrix) -> spla.LinearOperator:
         n = A.shape[0]
         if self.method == "cg-amg":
-            import pyamg
-
             stale = self._baseline is not None and self._last_iterations > max(
                 AMG_GROWTH * self._baseline, self._baseline + AMG_SLACK
             )
             if self._ml is None or self.force_rebuild or stale:
                 with self.timer.phase("ppe_setup"):
-                    # One forward and one backward Gauss-Seidel sweep keep the V-cycle
-                    # symmetric; measured 15 % faster per solve than pyamg's default
-                    # symmetric sweeps (13 vs 9 iterations at half the smoothing cost).
                     indptr, cols, data = ops.drop_weak_couplings(
                         A.indptr, A.indices, A.data, self.weak_coupling
                     )
                     sparse = sp.csr_matrix((data, cols, indptr), shape=A.shape)
-                    self._ml = pyamg.smoothed_aggregation_solver(
-                        sparse,
-                        symmetry="hermitian",
-                        max_coarse=500,
-                        presmoother=("gauss_seidel", {"sweep": "forward"}),
-                        postsmoother=("gauss_seidel", {"sweep": "backward"}),
-                    )
+                    self._ml = seeded_aggregation_solver(sparse, **AMG_OPTIONS)
+                    coarsest = self._ml.levels[-1].A
+                    # pyamg factorises the coarsest level at its first use: do it here so
+                    # the cost is counted as set-up.
+                    self._ml.coarse_solver(coarsest, np.zeros(coarsest.shape[0]))
                 self.rebuilds += 1
                 self._baseline = None
                 self.force_rebuild = False
@@ -153,10 +247,11 @@ class PressureSolver:
                 count[0] += 1
 
             with self.timer.phase("ppe_solve"):
+                guess = self.initial_guess(x0)
                 q, info = spla.cg(
                     A,
                     b,
-                    x0=_project(x0),
+                    x0=_project(guess),
                     rtol=self.tolerance,
                     atol=0.0,
                     M=M,
@@ -166,6 +261,7 @@ class PressureSolver:
                 q = _project(q)
             iterations = count[0]
             self._last_iterations = iterations
+            self._history = [*self._history[-1:], q]
             if self._baseline is None:
                 self._baseline = iterations
         residual = float(np.linalg.norm(b - A @ q)) / norm_b

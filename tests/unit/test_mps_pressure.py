@@ -50,8 +50,9 @@ def test_projected_solve_converges(pressure_system, method):
     assert residual < 1e-8 if method != "direct" else residual < 1e-10
     reference, _, _ = PressureSolver("direct", 1e-8, Timer()).solve(A, b, np.zeros_like(b))
     # CG stops at 1e-8 relative residual; the error in q is at most cond(A) times that.
-    # Measured agreement with the direct solve (N = 900 jittered, 2026-12-14): 1.45e-8
-    # (cg-amg, 13 iterations), 1.14e-8 (cg-ilu, 4 iterations).
+    # Measured agreement with the direct solve (N = 900 jittered, 2026-12-14): 9.4e-10
+    # (cg-amg, 6 iterations; 1.45e-8 in 13 with the AMG options before), 1.14e-8 (cg-ilu,
+    # 4 iterations).
     difference = np.abs(q - reference).max() / np.abs(reference).max()
     print(f"{method}: {iterations} iterations, residual {residual:.2e}, vs direct {difference:.2e}")
     assert difference < 1e-6
@@ -61,17 +62,99 @@ def test_v_cycle_equals_pyamg_preconditioner():
     """_VCycle skips pyamg's residual norms and smoother checks but must give the same vector."""
     import pyamg
 
-    from mps.pressure import _VCycle
+    from mps.pressure import AMG_OPTIONS, _VCycle, csr_hierarchy
 
     A = sp.csr_matrix(pyamg.gallery.poisson((70, 70), format="csr"))
-    ml = pyamg.smoothed_aggregation_solver(
-        A,
-        symmetry="hermitian",
-        max_coarse=500,
-        presmoother=("gauss_seidel", {"sweep": "forward"}),
-        postsmoother=("gauss_seidel", {"sweep": "backward"}),
-    )
+    ml = pyamg.smoothed_aggregation_solver(A, **AMG_OPTIONS)
     assert len(ml.levels) >= 3  # a coarse level that is smoothed, not only solved
     b = np.random.default_rng(3).standard_normal(A.shape[0])
+    block_sparse = ml.aspreconditioner(cycle="V") @ b  # pyamg's own coarse levels are BSR
+    csr_hierarchy(ml)
+    assert all(lvl.A.format == "csr" for lvl in ml.levels)
     expected = ml.aspreconditioner(cycle="V") @ b
     assert np.array_equal(_VCycle(ml)(b), expected)  # same operations in the same order
+    # BSR Gauss-Seidel multiplies by the inverse diagonal, CSR divides by it: rounding only.
+    # Measured 5.0e-16 relative (2026-12-14); bound = a few hundred ulps.
+    difference = np.abs(expected - block_sparse).max() / np.abs(block_sparse).max()
+    assert difference < 1e-13
+
+
+def test_hierarchy_is_csr_and_coarsens_by_about_nine(pressure_system):
+    """Strength theta = 0.05 aggregates lattice neighbours and diagonals (about 3 x 3)."""
+    A, b = pressure_system
+    solver = PressureSolver("cg-amg", 1e-8, Timer(), _weak_coupling())
+    solver.solve(A, b, np.zeros_like(b))
+    levels = solver._ml.levels
+    assert all(lvl.A.format == "csr" for lvl in levels)
+    assert all(lvl.P.format == "csr" and lvl.R.format == "csr" for lvl in levels[:-1])
+    ratio = levels[0].A.shape[0] / levels[1].A.shape[0]
+    # Measured 9.1 at N = 900 jittered (1024 -> 113) and at N = 40,000 on the lattice
+    # (40,804 -> 4,489) on 2026-12-14; pyamg's default theta = 0 gave 23 and 24.
+    assert 5.0 < ratio < 12.0
+
+
+def test_amg_iterations(pressure_system):
+    """The preconditioner's strength: CG iterations from a zero guess to 1e-8."""
+    A, b = pressure_system
+    solver = PressureSolver("cg-amg", 1e-8, Timer(), _weak_coupling())
+    _, iterations, residual = solver.solve(A, b, np.zeros_like(b))
+    # Measured 9 at N = 900 jittered (2026-12-14); 11 with pyamg's default strength,
+    # max_coarse 500 and candidate improvement (the options before). Bound = measured + 1.
+    assert residual < 1e-8
+    assert iterations <= 10
+
+
+def test_hierarchy_does_not_depend_on_the_global_random_state(pressure_system):
+    """pyamg starts its spectral-radius estimates from np.random.rand; a resumed run must
+    build the same hierarchy as an uninterrupted one, and the caller's stream is left as is."""
+    A, b = pressure_system
+    solutions = []
+    for seed in (1, 2):
+        np.random.seed(seed)  # noqa: NPY002 (the legacy global stream pyamg uses)
+        before = np.random.get_state()[1].copy()  # noqa: NPY002
+        solver = PressureSolver("cg-amg", 1e-8, Timer(), _weak_coupling())
+        solutions.append(solver.solve(A, b, np.zeros_like(b))[0])
+        assert np.array_equal(np.random.get_state()[1], before)  # noqa: NPY002
+    assert np.array_equal(solutions[0], solutions[1])
+
+
+def _weak_coupling() -> float:
+    from mps.pressure import PRECONDITIONER_RADIUS
+
+    stepper = prepare(load_scene("hot_blob"), MPSOptions(particles=900, arrangement="jitter"))
+    c = stepper.system.constants
+    ratio = c.re_laplacian / (PRECONDITIONER_RADIUS * stepper.system.l0)
+    return abs(c.laplacian_coef) * (ratio - 1.0)
+
+
+def test_extrapolated_guess_and_when_it_is_forgotten(pressure_system):
+    """Right-hand sides linear in the step give solutions linear in it: 2 q_n - q_(n-1) is
+    then the answer, up to the two previous solves' errors."""
+    A, b0 = pressure_system
+    db = np.random.default_rng(5).standard_normal(b0.size)
+    solver = PressureSolver("cg-amg", 1e-8, Timer(), 0.0)
+    q0, _, _ = solver.solve(A, b0, np.zeros_like(b0))
+    q1, _, _ = solver.solve(A, b0 + 1e-3 * db, q0)
+    guess = solver.initial_guess(q1)
+    exact, _, _ = PressureSolver("direct", 1e-8, Timer()).solve(A, b0 + 2e-3 * db, q1)
+    # Measured 2.2e-9 relative to the solution (each previous solve is good to ~1e-9), and
+    # 0 CG iterations from it against 5 from q_n (2026-12-14). Bound = 1e-7.
+    assert np.abs(_project(guess) - exact).max() < 1e-7 * np.abs(exact).max()
+    _, extrapolated_its, _ = solver.solve(A, b0 + 2e-3 * db, q1)
+    plain = PressureSolver("cg-amg", 1e-8, Timer(), 0.0)
+    plain.extrapolate = False
+    _, plain_its, _ = plain.solve(A, b0 + 2e-3 * db, q1)
+    assert extrapolated_its < plain_its
+    # Only this solver's own last solution is extrapolated from; anything else is taken as is.
+    other = q1 + 1.0
+    assert solver.initial_guess(other) is other
+    assert solver._history == []
+    solver.solve(A, b0, q0)
+    solver.solve(A, b0, solver._history[-1])
+    assert len(solver._history) == 2
+    solver.force_rebuild = True  # after a checkpoint: a resumed run has no history either
+    assert solver._history == []
+
+
+def _project(v: np.ndarray) -> np.ndarray:
+    return v - v.mean()
