@@ -17,6 +17,17 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
+# Names only (mps.options imports no solver code), so --help can list what is allowed.
+from mps.options import (
+    COMPRESSIBILITY_DEFAULT,
+    GRADIENTS,
+    LAPLACIANS,
+    MIXED_WEIGHT_DEFAULT,
+    PPE_SOURCES,
+    SHIFTING_COEFFICIENT_DEFAULT,
+    SHIFTINGS,
+)
+
 EXIT_BAD_INPUT = 2
 EXIT_BLOWUP = 3
 
@@ -38,6 +49,12 @@ MPS_FLAGS = {
     "re_gradient": "re_gradient",
     "ppe_source": "ppe_source",
     "ppe_relaxation": "ppe_relaxation",
+    "ppe_mixed_weight": "ppe_mixed_weight",
+    "ppe_compressibility": "ppe_compressibility",
+    "gradient": "gradient",
+    "laplacian": "laplacian",
+    "shifting": "shifting",
+    "shifting_coefficient": "shifting_coefficient",
     "viscosity": "viscosity",
     "diffusion": "diffusion",
     "courant": "courant",
@@ -298,9 +315,27 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--arrangement-seed", type=int)
     m.add_argument("--re-laplacian", type=float, help="Laplacian radius in units of l0 [4.0]")
     m.add_argument("--re-gradient", type=float, help="gradient/density radius in l0 [2.1]")
-    m.add_argument("--ppe-source", help="pressure Poisson source [density]")
+    m.add_argument("--ppe-source", help=f"pressure Poisson source: {' | '.join(PPE_SOURCES)}")
     m.add_argument(
         "--ppe-relaxation", type=float, help="relaxation of the density source (0, 1] [0.2]"
+    )
+    m.add_argument(
+        "--ppe-mixed-weight",
+        type=float,
+        help=f"gamma of the mixed source, [0, 1] [{MIXED_WEIGHT_DEFAULT}]",
+    )
+    m.add_argument(
+        "--ppe-compressibility",
+        type=float,
+        help=f"alpha of the mixed source (diagonal alpha/l0^2), >= 0 [{COMPRESSIBILITY_DEFAULT}]",
+    )
+    m.add_argument("--gradient", help=f"pressure gradient: {' | '.join(GRADIENTS)}")
+    m.add_argument("--laplacian", help=f"viscosity/diffusion Laplacian: {' | '.join(LAPLACIANS)}")
+    m.add_argument("--shifting", help=f"particle shifting: {' | '.join(SHIFTINGS)}")
+    m.add_argument(
+        "--shifting-coefficient",
+        type=float,
+        help=f"A in D = A l0 |u| dt, > 0 [{SHIFTING_COEFFICIENT_DEFAULT}]",
     )
     m.add_argument("--viscosity", choices=("implicit", "explicit"))
     m.add_argument("--diffusion", choices=("implicit", "explicit"))

@@ -22,13 +22,38 @@ ARRANGEMENTS = ("lattice", "hex", "jitter", "relaxed")
 IMPLICIT_EXPLICIT = ("implicit", "explicit")
 LINEAR_SOLVERS = ("cg-amg", "cg-ilu", "direct")
 DEFAULT_PARTICLES = 2500
+# gamma and alpha of the "mixed" source: Tanaka & Masunaga's own range (gamma 0.01-0.05, no
+# compressibility). Measured 2026-12-14 with the ghosts at rest and the matched pressure
+# matrix (mps.stepper): gamma 0.03, alpha 0 holds hydrostatic rest (max speed 12.5 / 11.8 at
+# N = 400 / 1600; the seed's method 21.1 / 16.3) and runs hot_blob N = 2500 (RMS T error
+# 0.0456 lattice). The pair chosen before those fixes, gamma 0.9, alpha 1.0 (the only one of a
+# 26-pair sweep that then finished hot_blob), is better on hot_blob (0.0402) but loses a
+# particle at hydrostatic rest (step 14 at N = 400): a default must pass the rest test.
+MIXED_WEIGHT_DEFAULT = 0.03
+COMPRESSIBILITY_DEFAULT = 0.0
+# A of the Fickian shift: hot_blob N = 2500 with the corrected gradient ran to t = 0.005 with
+# A = 1, 2 and 4 and blew up with 6 (2026-12-14); 2 is the middle of that range and Lind et
+# al.'s (2012) value.
+SHIFTING_COEFFICIENT_DEFAULT = 2.0
 
 # PPE sources by name: name -> one-line description. `mps.stepper` maps each
 # name to the function that builds the right-hand side; add a source there and here.
 PPE_SOURCES: dict[str, str] = {
     "density": "-(gamma/dt^2) (n* - n0)/n0, the seed's number-density deviation "
     "(Koshizuka & Oka 1996), gamma = ppe_relaxation",
+    "hs": "-(1/(n0 dt)) Dn/Dt with u*, the higher-order source (Khayyer & Gotoh 2009)",
+    "hs-ecs": "hs plus the error-compensating term with dynamic coefficients "
+    "(Khayyer & Gotoh 2011)",
+    "mixed": "(1 - gamma)/dt div u* - (gamma/dt^2) (n - n0)/n0 with the quasi-compressible "
+    "diagonal alpha/(l0^2 dt^2) (Tanaka & Masunaga 2010), gamma = ppe_mixed_weight, "
+    "alpha = ppe_compressibility",
 }
+# Pressure-gradient operators: min-reference (the seed's p-hat form), corrected (the
+# corrective matrix, Khayyer & Gotoh 2011 / Duan et al. 2018), lsmps (Tamai & Koshizuka 2014).
+GRADIENTS = ("min-reference", "corrected", "lsmps")
+# Laplacian of viscosity and heat diffusion (the pressure matrix stays the standard one).
+LAPLACIANS = ("standard", "lsmps")
+SHIFTINGS = ("none", "fickian")  # particle shifting after the correction (Lind et al. 2012)
 
 
 class OptionsError(ValueError):
@@ -75,6 +100,16 @@ class MPSOptions:
     # relaxation coefficient 0.2). Measured on hot_blob, N = 2500, lattice: 1.0 and 0.5
     # blow up within 40 and 150 steps (growing even-odd pressure oscillation); 0.2 runs.
     ppe_relaxation: float = 0.2
+    # gamma and alpha of the "mixed" source (Tanaka & Masunaga 2010). alpha is nondimensional:
+    # the pressure matrix gains alpha / l0^2 on its diagonal (q = dt^2 p units), i.e.
+    # alpha = (l0 / (c dt))^2 for an artificial sound speed c. Defaults: see above.
+    ppe_mixed_weight: float = MIXED_WEIGHT_DEFAULT
+    ppe_compressibility: float = COMPRESSIBILITY_DEFAULT
+    gradient: str = "min-reference"
+    laplacian: str = "standard"
+    shifting: str = "none"
+    # A of Lind et al. (2012): D = A l0 |u_i| dt.
+    shifting_coefficient: float = SHIFTING_COEFFICIENT_DEFAULT
     viscosity: str = "implicit"
     diffusion: str = "implicit"
     courant: float = 0.2
@@ -126,6 +161,16 @@ class MPSOptions:
         relax = _number("ppe_relaxation", self.ppe_relaxation)
         if not 0.0 < relax <= 1.0:
             raise _err("ppe_relaxation", relax, "must be in (0, 1]")
+        weight = _number("ppe_mixed_weight", self.ppe_mixed_weight)
+        if not 0.0 <= weight <= 1.0:
+            raise _err("ppe_mixed_weight", weight, "must be in [0, 1]")
+        if _number("ppe_compressibility", self.ppe_compressibility) < 0.0:
+            raise _err("ppe_compressibility", self.ppe_compressibility, "must be >= 0")
+        _choice("gradient", self.gradient, GRADIENTS)
+        _choice("laplacian", self.laplacian, LAPLACIANS)
+        _choice("shifting", self.shifting, SHIFTINGS)
+        if _number("shifting_coefficient", self.shifting_coefficient) <= 0.0:
+            raise _err("shifting_coefficient", self.shifting_coefficient, "must be > 0")
         _choice("viscosity", self.viscosity, IMPLICIT_EXPLICIT)
         _choice("diffusion", self.diffusion, IMPLICIT_EXPLICIT)
         c = _number("courant", self.courant)

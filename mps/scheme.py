@@ -24,6 +24,9 @@ class Scheme:
     viscosity: str  # implicit | explicit
     diffusion: str  # implicit | explicit
     ppe_source: str
+    gradient: str  # pressure gradient: min-reference | corrected | lsmps
+    laplacian: str  # viscosity and heat diffusion: standard | lsmps
+    shifting: str  # none | fickian
     Ra: float
     Pr: float
     buoyancy_ratio: float
@@ -34,17 +37,25 @@ class Scheme:
 
     @property
     def active_terms(self) -> tuple[str, ...]:
-        """Names of the terms the stepper runs, in step order."""
+        """Names of the terms the stepper runs, in step order.
+
+        An operator other than the seed's is appended as "@name" (viscosity:implicit@lsmps,
+        pressure:hs@corrected), so the seed's method keeps the names it always had.
+        """
+        lap = "" if self.laplacian == "standard" else f"@{self.laplacian}"
+        grad = "" if self.gradient == "min-reference" else f"@{self.gradient}"
         terms = []
         if self.flow:
-            terms.append(f"viscosity:{self.viscosity}")
+            terms.append(f"viscosity:{self.viscosity}{lap}")
             if self.thermal_buoyancy:
                 terms.append("buoyancy:thermal")
             if self.compositional_buoyancy:
                 terms.append("buoyancy:compositional")
-            terms.append(f"pressure:{self.ppe_source}")
+            terms.append(f"pressure:{self.ppe_source}{grad}")
         if self.energy:
-            terms.append(f"diffusion:{self.diffusion}")
+            terms.append(f"diffusion:{self.diffusion}{lap}")
+        if self.flow and self.shifting != "none":
+            terms.append(f"shifting:{self.shifting}")
         return tuple(terms)
 
 
@@ -60,6 +71,9 @@ def scheme_for(scene: Scene, options: MPSOptions) -> Scheme:
         viscosity=options.viscosity,
         diffusion=options.diffusion,
         ppe_source=options.ppe_source,
+        gradient=options.gradient,
+        laplacian=options.laplacian,
+        shifting=options.shifting,
         Ra=scene.Ra,
         Pr=scene.Pr,
         buoyancy_ratio=scene.buoyancy_ratio,

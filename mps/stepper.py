@@ -7,16 +7,26 @@ Step n -> n+1 with time step dt:
    enters next step; its weight there is below 0.1).
 2. provisional velocity: viscosity (implicit: (I - dt Pr L) u* = u^n +
    dt Pr Ra (T - B C) e_y, BiCGSTAB per component) and buoyancy; r* = r^n + dt u*.
-3. pressure: -L p = gamma (n* - n0)/(n0 dt^2) over fluid and wall particles
-   (gamma = ppe_relaxation, 0.2 by default as in MPS-Basic), solved by
-   mps.pressure (CG on the singular matrix, projected to zero mean).
-4. u^{n+1} = u* - dt grad p (minimum-pressure reference), r^{n+1} = r* + dt (u^{n+1} - u*).
-5. temperature diffusion with L at r^n, implicit or explicit.
+3. pressure: -L p = source over fluid and wall particles, solved by mps.pressure (CG on
+   the singular matrix, projected to zero mean). L is the standard Laplacian at r_e(Laplacian)
+   for the density source and the matched one (pair weight w / r^3 at r_e(gradient), see
+   MATCHED_POWER) for the velocity sources. Sources (option ppe_source, see
+   PPE_RIGHT_HAND_SIDES): the seed's gamma (n* - n0)/(n0 dt^2) (gamma = ppe_relaxation,
+   0.2 as in MPS-Basic), HS, HS + ECS, or the mixed source, whose quasi-compressible
+   diagonal makes the matrix non-singular (solved by ShiftedPressureSolver, no projection).
+4. u^{n+1} = u* - dt grad p (option gradient: the seed's minimum-pressure reference, or the
+   corrected / LSMPS gradient of p_j - p_i), r^{n+1} = r* + dt (u^{n+1} - u*).
+5. temperature diffusion with L at r^n, implicit or explicit (option laplacian: standard or
+   LSMPS, for viscosity as well).
+6. option shifting = fickian: particles move by the Lind et al. (2012) shift; T, u and v
+   are Taylor-corrected with the corrected gradient at r^{n+1}; C is carried unchanged.
 Ghost (wall and dummy) values are mirror reflections of the fluid
 (mps.boundaries), interpolated with weights built at r^n and taken at the
 same time level as the fluid: implicitly in the implicit solves (the operator
 I - dt D (L_ff + L_fg S A) is then not symmetric, so BiCGSTAB with Jacobi),
-explicitly in the explicit ones. The pressure matrix is symmetric (CG).
+explicitly in the explicit ones. The pressure matrix is symmetric (CG). The velocity PPE
+sources (hs, hs-ecs, mixed) take the ghosts at rest, as they are: the rate of the number
+density, and so the pressure correction, sees them so (Stepper._velocities_walls_at_rest).
 """
 
 from __future__ import annotations
@@ -28,17 +38,69 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from mps.arrangements import lattice_neighbourhood
+from mps.kernels import consistent as cons
 from mps.kernels import neighbours as nbr
 from mps.kernels import operators as ops
+from mps.kernels import shifting as shf
 from mps.options import MPSOptions
-from mps.particles import ParticleSystem
-from mps.pressure import PRECONDITIONER_RADIUS, PressureSolver
+from mps.particles import DIMENSION, ParticleSystem
+from mps.pressure import (
+    AMG_GROWTH,
+    AMG_SLACK,
+    PRECONDITIONER_RADIUS,
+    PressureSolver,
+    seeded_aggregation_solver,
+)
 from mps.scheme import Scheme
 from mps.timing import Timer
 
 # Explicit stability numbers: dt <= DIFFUSION_NUMBER l0^2 / diffusivity.
 DIFFUSION_NUMBER = 0.125
 IMPLICIT_MAXITER = 1000
+# The implicit solves' absolute floor, as a fraction of tolerance x the field's scale (diffuse).
+IMPLICIT_FLOOR = 1e-3
+# The velocity PPE sources' matrix: pair weight w(r) / r^MATCHED_POWER at r_e(gradient), the
+# growth of the applied coupling (1/n0) Dn/Dt(grad p) of a close pair (w r_e / r^3 ~ r^-4),
+# scaled so that long waves see -Laplacian. With the standard 4.0 l0 matrix (weight ~ r^-1)
+# pairs closing up in a converging flow drove the largest eigenvalue of the projection
+# K A^+ from 1.42 to 2.15, 3.08, 3.75 (steps 10, 20, 24 of hs on hot_blob N = 2500, min
+# pair distance 0.78, 0.66, 0.61 l0): beyond 2 the correction over-shoots and the run blew
+# up; with this matrix on the same states 1.40, 1.54, 1.59, 1.60 (2026-12-14).
+MATCHED_POWER = 3
+VELOCITY_SOURCES = ("hs", "hs-ecs", "mixed")
+# Fickian shifting: no particle moves more than this fraction of l0 in one shift
+# (a guard for the first steps of a disordered start; Lind et al. 2012 need none).
+SHIFT_MAX_FRACTION = 0.2
+
+
+def _solution_scale(
+    phi: np.ndarray,
+    ghost_offset: np.ndarray,
+    source: np.ndarray | None,
+    dt: float,
+    scale: float,
+    n: int,
+) -> float:
+    """sqrt(n) x the largest of |phi|, |ghost_offset|, dt |source| and `scale` (the 2-norm
+    of an n-vector of that size), at least 1e-300: the implicit solves' absolute floor."""
+    size = max(scale, float(np.max(np.abs(phi), initial=0.0)))
+    size = max(size, float(np.max(np.abs(ghost_offset), initial=0.0)))
+    if source is not None:
+        size = max(size, dt * float(np.max(np.abs(source), initial=0.0)))
+    return max(size * math.sqrt(n), 1e-300)
+
+
+def matched_coefficient(system: ParticleSystem) -> float:
+    """2d / sum_j w(r_j) r_j^2 / r_j^MATCHED_POWER over an interior lattice particle's
+    neighbours within r_e(gradient): the matched PPE matrix is then -Laplacian on long waves
+    (sum_j c_j (p_j - p_i) -> (sum_j c_j r_j^2 / (2d)) lap p on an isotropic lattice)."""
+    a = system.arrangement
+    re = system.constants.re_gradient
+    offsets = lattice_neighbourhood(a.lattice, a.dx, a.dy, re)
+    r = np.hypot(offsets[:, 0], offsets[:, 1])
+    r = r[(r > 0.0) & (r < re)]
+    return 2.0 * DIMENSION / float(np.sum((re / r - 1.0) * r**2 / r**MATCHED_POWER))
 
 
 class ImplicitSolveError(RuntimeError):
@@ -88,6 +150,94 @@ class Neighbourhood:
     laplacian: sp.csr_matrix | None = None  # fluid rows at r^n, diagonal over all neighbours
     laplacian_diagonal: np.ndarray | None = None
     ghost_coupling: sp.csr_matrix | None = None  # fluid rows x ghost columns
+    lsmps_laplacian: np.ndarray | None = None  # per-pair LSMPS Laplacian coefficients at r^n
+
+
+class ShiftedPressureSolver:
+    """(A + s I) q = b for the quasi-compressible pressure matrix (s > 0: not singular).
+
+    PressureSolver projects the right-hand side, the preconditioner output and the solution
+    onto zero mean, which is right only for the singular graph Laplacian: with the
+    diagonal shift the system has one solution, whose mean is not zero. Same interface,
+    same solver options, no projection. The AMG hierarchy (cg-amg) is built on the matrix
+    without its weakest couplings plus the shift, and reused on PressureSolver's rule.
+    """
+
+    def __init__(
+        self, method: str, tolerance: float, timer: Timer, weak_coupling: float = 0.0
+    ) -> None:
+        self.method = method
+        self.tolerance = tolerance
+        self.timer = timer
+        self.weak_coupling = weak_coupling
+        self.force_rebuild = True
+        self.rebuilds = 0
+        self._ml = None
+        self._baseline: int | None = None
+        self._last_iterations = 0
+
+    def _preconditioner(self, A: sp.csr_matrix) -> spla.LinearOperator:
+        n = A.shape[0]
+        with self.timer.phase("ppe_setup"):
+            if self.method == "cg-ilu":
+                ilu = spla.spilu(A.tocsc(), drop_tol=1e-4)
+                return spla.LinearOperator((n, n), matvec=ilu.solve, dtype=np.float64)
+
+            stale = self._baseline is not None and self._last_iterations > max(
+                AMG_GROWTH * self._baseline, self._baseline + AMG_SLACK
+            )
+            if self._ml is None or self.force_rebuild or stale:
+                # The shift is the diagonal minus the (graph-Laplacian) row sum.
+                shift = np.asarray(A.sum(axis=1)).ravel()
+                indptr, cols, data = ops.drop_weak_couplings(
+                    A.indptr, A.indices, A.data, self.weak_coupling
+                )
+                sparse = sp.csr_matrix((data, cols, indptr), shape=A.shape) + sp.diags(shift)
+                self._ml = seeded_aggregation_solver(
+                    sparse.tocsr(),
+                    symmetry="hermitian",
+                    max_coarse=500,
+                    presmoother=("gauss_seidel", {"sweep": "forward"}),
+                    postsmoother=("gauss_seidel", {"sweep": "backward"}),
+                )
+                self.rebuilds += 1
+                self._baseline = None
+                self.force_rebuild = False
+            return self._ml.aspreconditioner(cycle="V")
+
+    def solve(self, A: sp.csr_matrix, b: np.ndarray, x0: np.ndarray):
+        """(solution, iterations, relative residual)."""
+        norm_b = float(np.linalg.norm(b))
+        if norm_b == 0.0:
+            return np.zeros_like(b), 0, 0.0
+        if self.method == "direct":
+            with self.timer.phase("ppe_solve"):
+                q = spla.spsolve(A.tocsc(), b)
+            iterations = 1
+        else:
+            M = self._preconditioner(A)
+            count = [0]
+
+            def tick(_):
+                count[0] += 1
+
+            with self.timer.phase("ppe_solve"):
+                q, info = spla.cg(
+                    A,
+                    b,
+                    x0=x0,
+                    rtol=self.tolerance,
+                    atol=0.0,
+                    M=M,
+                    callback=tick,
+                    maxiter=max(200, A.shape[0] // 10),
+                )
+            iterations = count[0]
+            self._last_iterations = iterations
+            if self._baseline is None:
+                self._baseline = iterations
+        residual = float(np.linalg.norm(b - A @ q)) / norm_b
+        return q, iterations, residual
 
 
 class Stepper:
@@ -97,11 +247,33 @@ class Stepper:
         self.options = options
         self.timer = Timer()
         c = system.constants
+        # The PPE matrix: -coef sum w(r)/r^power (p_j - p_i) within radius (see MATCHED_POWER).
+        self.matrix_radius, self.matrix_coef, self.matrix_power = (
+            c.re_laplacian,
+            c.laplacian_coef,
+            0,
+        )
+        if options.ppe_source in VELOCITY_SOURCES:
+            self.matrix_radius = c.re_gradient
+            self.matrix_coef = matched_coefficient(system)
+            self.matrix_power = MATCHED_POWER
         # |a_ij| of a pair at PRECONDITIONER_RADIUS l0: the AMG keeps the stronger couplings.
-        weak = abs(c.laplacian_coef) * (c.re_laplacian / (PRECONDITIONER_RADIUS * system.l0) - 1.0)
+        r_weak = PRECONDITIONER_RADIUS * system.l0
+        weak = (
+            abs(self.matrix_coef) * (self.matrix_radius / r_weak - 1.0) / r_weak**self.matrix_power
+        )
         self.pressure = PressureSolver(
             options.linear_solver, options.tolerance, self.timer, max(weak, 0.0)
         )
+        # The quasi-compressible diagonal of the mixed source, alpha/l0^2 in q = dt^2 p units:
+        # alpha = (l0/(c dt))^2 for an artificial sound speed c (Tanaka & Masunaga 2010 write
+        # the term as (alpha rho / dt^2) p with a dimensional alpha).
+        self.pressure_shift = 0.0
+        if options.ppe_source == "mixed" and options.ppe_compressibility > 0.0:
+            self.pressure_shift = options.ppe_compressibility / system.l0**2
+            self.pressure = ShiftedPressureSolver(
+                options.linear_solver, options.tolerance, self.timer, max(weak, 0.0)
+            )
         lo_x, lo_y, hi_x, hi_y = system.bounds()
         self.grid = nbr.CellGrid.covering(
             lo_x - system.l0,
@@ -170,11 +342,39 @@ class Stepper:
             )
             mirror = sp.csr_matrix((coef, m_idx, m_off), shape=(s.n_ghost, s.n_fluid))
         hood = Neighbourhood(offsets, indices, distances, mirror)
+        if self.options.laplacian == "lsmps":
+            self._lsmps_laplacian(hood, state.x, state.y)
         if not self.scheme.flow:
             self._static = hood
         return hood
 
+    def _lsmps_laplacian(self, hood: Neighbourhood, state_x, state_y) -> np.ndarray:
+        """Per-pair LSMPS Laplacian coefficients over fluid rows at r^n (radius r_e(Laplacian):
+        the quadratic fit needs the larger neighbourhood; computed once per neighbourhood)."""
+        if hood.lsmps_laplacian is None:
+            s = self.system
+            with self.timer.phase("assembly"):
+                _, _, hood.lsmps_laplacian = cons.lsmps_coefficients(
+                    state_x,
+                    state_y,
+                    hood.offsets,
+                    hood.indices,
+                    hood.distances,
+                    s.constants.re_laplacian,
+                    s.l0,
+                    s.n_fluid,
+                )
+        return hood.lsmps_laplacian
+
     def _fluid_laplacian(self, hood: Neighbourhood) -> tuple[sp.csr_matrix, np.ndarray]:
+        if hood.laplacian is None and self.options.laplacian == "lsmps":
+            s = self.system
+            with self.timer.phase("assembly"):
+                indptr, cols, data, diag = ops.pair_matrix(
+                    hood.lsmps_laplacian, hood.offsets, hood.indices, s.n_fluid, s.n_total
+                )
+                hood.laplacian = sp.csr_matrix((data, cols, indptr), shape=(s.n_fluid, s.n_fluid))
+                hood.laplacian_diagonal = diag
         if hood.laplacian is None:
             s = self.system
             c = s.constants
@@ -213,26 +413,33 @@ class Stepper:
         method: str,
         source: np.ndarray | None,
         phase: str,
+        scale: float = 0.0,
     ) -> np.ndarray:
         """phi + dt (diffusivity lap phi + source), implicit or explicit.
 
         Ghost values are ghost_sign * (mirror @ phi) + ghost_offset, of the same time
-        level as the fluid values they reflect.
+        level as the fluid values they reflect. `scale`: the size of the field phi is a part
+        of (the speed, for a velocity component), for the implicit solve's absolute floor.
         """
         s = self.system
         c = s.constants
         if method == "explicit":
             phi_all = np.concatenate([phi, ghost_sign * (hood.mirror @ phi) + ghost_offset])
             with self.timer.phase(phase):
-                lap = ops.laplacian(
-                    phi_all,
-                    hood.offsets,
-                    hood.indices,
-                    hood.distances,
-                    c.re_laplacian,
-                    c.laplacian_coef,
-                    s.n_fluid,
-                )
+                if self.options.laplacian == "lsmps":
+                    lap = cons.pair_operator(
+                        phi_all, hood.lsmps_laplacian, hood.offsets, hood.indices, s.n_fluid
+                    )
+                else:
+                    lap = ops.laplacian(
+                        phi_all,
+                        hood.offsets,
+                        hood.indices,
+                        hood.distances,
+                        c.re_laplacian,
+                        c.laplacian_coef,
+                        s.n_fluid,
+                    )
                 out = phi + dt * diffusivity * lap
                 if source is not None:
                     out += dt * source
@@ -276,7 +483,15 @@ class Stepper:
                 # (4 and 3 at N = 2500; 2026-12-14).
                 x0=rhs,
                 rtol=self.options.tolerance,
-                atol=0.0,
+                # An absolute floor at the solution's scale: a component that is only
+                # round-off (|rhs| ~ 1e-13 beside a speed of 100) cannot reach rtol relative
+                # to itself, and BiCGSTAB broke down there (info -10: scipy's breakdown tests
+                # are absolute, eps^2, 2026-12-14). IMPLICIT_FLOOR keeps the floor below
+                # rtol |rhs| unless the component is under 1e-3 of the field's scale, so
+                # ordinary solves stop where they did.
+                atol=IMPLICIT_FLOOR
+                * self.options.tolerance
+                * _solution_scale(phi, ghost_offset, source, dt, scale, L.shape[0]),
                 M=precondition,
                 callback=tick,
                 maxiter=IMPLICIT_MAXITER,
@@ -295,6 +510,15 @@ class Stepper:
 
     def _ghost_coupling(self, hood: Neighbourhood) -> sp.csr_matrix:
         """coef w_ig over fluid rows and ghost columns (the ghost part of the Laplacian)."""
+        if hood.ghost_coupling is None and self.options.laplacian == "lsmps":
+            s = self.system
+            with self.timer.phase("assembly"):
+                indptr, cols, data = ops.pair_ghost_block(
+                    hood.lsmps_laplacian, hood.offsets, hood.indices, s.n_fluid, s.n_fluid
+                )
+                hood.ghost_coupling = sp.csr_matrix(
+                    (data, cols, indptr), shape=(s.n_fluid, s.n_ghost)
+                )
         if hood.ghost_coupling is None:
             s = self.system
             c = s.constants
@@ -333,11 +557,34 @@ class Stepper:
                 force = sc.Pr * sc.Ra * buoy
             g = s.ghosts
             zero = np.zeros(s.n_ghost)
+            # Each component's solve floor is at the speed: a component that is round-off
+            # (u ~ 1e-13 when the flow is vertical) must not be solved to rtol of itself.
+            speed = float(np.sqrt(np.max(state.u * state.u + state.v * state.v, initial=0.0)))
+            if force is not None:
+                speed = max(speed, dt * float(np.max(np.abs(force))))
             u_star = self.diffuse(
-                hood, state.u, g.sign_u, zero, sc.Pr, dt, sc.viscosity, None, "viscosity_solve"
+                hood,
+                state.u,
+                g.sign_u,
+                zero,
+                sc.Pr,
+                dt,
+                sc.viscosity,
+                None,
+                "viscosity_solve",
+                scale=speed,
             )
             v_star = self.diffuse(
-                hood, state.v, g.sign_v, zero, sc.Pr, dt, sc.viscosity, force, "viscosity_solve"
+                hood,
+                state.v,
+                g.sign_v,
+                zero,
+                sc.Pr,
+                dt,
+                sc.viscosity,
+                force,
+                "viscosity_solve",
+                scale=speed,
             )
             x = state.x.copy()
             y = state.y.copy()
@@ -349,22 +596,31 @@ class Stepper:
                     y,
                     hood.offsets,
                     hood.indices,
-                    c.re_laplacian,
+                    self.matrix_radius,
                     c.re_gradient,
-                    -c.laplacian_coef,
+                    -self.matrix_coef,
                     nppe,
+                    self.matrix_power,
                 )
                 A = sp.csr_matrix((data, cols, indptr), shape=(nppe, nppe))
                 self.last_pressure_matrix = A
-                b = self.options.ppe_relaxation * (n_star - c.n0_gradient) / c.n0_gradient
+                source = PPE_RIGHT_HAND_SIDES[self.options.ppe_source]
+                b = source(self, state, hood, x, y, dist, n_star, u_star, v_star, dt)
+                if self.pressure_shift > 0.0:
+                    # In place on the diagonal, which pressure_system writes first in each row:
+                    # A + s I from scipy re-sorts the columns, and ShiftedPressureSolver's
+                    # drop_weak_couplings (diagonal first) then built the AMG on a wrong
+                    # matrix (mixed with the matched matrix: 111 CG iterations per solve,
+                    # some at maxiter, hot_blob N = 2500, 2026-12-14).
+                    shifted = data.copy()
+                    shifted[indptr[:-1]] += self.pressure_shift
+                    A = sp.csr_matrix((shifted, cols, indptr), shape=(nppe, nppe))
             q, its, res = self.pressure.solve(A, b, state.q)
             p = np.empty(s.n_total)
             p[:nppe] = q / (dt * dt)
             p[nppe:] = p[s.ghosts.dummy_owner]
             with self.timer.phase("correction"):
-                gx, gy = ops.gradient_min_reference(
-                    p, x, y, hood.offsets, hood.indices, dist, c.re_gradient, c.gradient_coef, nf
-                )
+                gx, gy = self.pressure_gradient(p, x, y, hood, dist)
                 x[:nf] -= dt * dt * gx
                 y[:nf] -= dt * dt * gy
                 new.u = u_star - dt * gx
@@ -387,9 +643,164 @@ class Stepper:
                 None,
                 "diffusion_solve",
             )
+        if sc.flow and self.options.shifting == "fickian":
+            with self.timer.phase("shifting"):
+                self.shift(new, hood, dt)
         new.t = state.t + dt
         new.step = state.step + 1
         return new
+
+    # ------------------------------------------------------------------ pressure
+    def pressure_gradient(
+        self, p: np.ndarray, x: np.ndarray, y: np.ndarray, hood: Neighbourhood, dist: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """grad p over fluid rows at (x, y) (the provisional positions), option `gradient`."""
+        s = self.system
+        c = s.constants
+        nf = s.n_fluid
+        method = self.options.gradient
+        if method == "min-reference":
+            return ops.gradient_min_reference(
+                p, x, y, hood.offsets, hood.indices, dist, c.re_gradient, c.gradient_coef, nf
+            )
+        # The consistent gradients act on p_j - p_i, without the seed's p-hat: p-hat makes
+        # the force repulsive but is an artificial stabilisation term, and with corrected
+        # operators that stabilisation error dominates the total (Duan et al. 2019).
+        if method == "corrected":
+            cx, cy = cons.corrected_gradient_coefficients(
+                x, y, hood.offsets, hood.indices, dist, c.re_gradient, c.n0_gradient, nf
+            )
+        else:
+            cx, cy, _ = cons.lsmps_coefficients(
+                x, y, hood.offsets, hood.indices, dist, c.re_gradient, s.l0, nf
+            )
+        return (
+            cons.pair_operator(p, cx, hood.offsets, hood.indices, nf),
+            cons.pair_operator(p, cy, hood.offsets, hood.indices, nf),
+        )
+
+    def _velocities_everywhere(self, hood: Neighbourhood, u: np.ndarray, v: np.ndarray):
+        ug, vg = self.ghost_velocity(hood, u, v)
+        return np.concatenate([u, ug]), np.concatenate([v, vg])
+
+    def _velocities_walls_at_rest(self, u: np.ndarray, v: np.ndarray):
+        """Fluid velocities, zero on every wall and dummy particle (for the PPE sources).
+
+        The ghosts never move (every wall is at rest), so the number density changes at the
+        rate with ghost velocity zero, and that is the rate the pressure correction changes:
+        the velocity sources must see the same ghosts as the projection. With the mirror
+        (no-slip) ghost velocities of the viscous step, the HS projection K A^+ (K = the
+        applied (1/n0) Dn/Dt of the correction, A the PPE matrix) had eigenvalues up to 2.36
+        on the wall rows of hot_blob N = 400 (over-correction > 2: the step-to-step pressure
+        oscillation grows), 1.85 for the divergence of "mixed"; with the ghosts at rest both
+        fall to the bulk values, 1.42 and 1.06 (lattice, 2026-12-14).
+        """
+        rest = np.zeros(self.system.n_ghost)
+        return np.concatenate([u, rest]), np.concatenate([v, rest])
+
+    def _rhs_density(self, state, hood, x, y, dist, n_star, u_star, v_star, dt) -> np.ndarray:
+        """gamma (n* - n0)/n0 (the seed's source; independent of dt, so a short step gets the
+        same q = dt^2 p and the correction grad q / dt grows as 1/dt)."""
+        n0 = self.system.constants.n0_gradient
+        return self.options.ppe_relaxation * (n_star - n0) / n0
+
+    def _hs_rate(self, hood, x, y, dist, u, v) -> np.ndarray:
+        """Dn/Dt over the pressure rows at positions (x, y), velocities u, v over the fluid
+        (ghosts at rest, as they are)."""
+        s = self.system
+        u_all, v_all = self._velocities_walls_at_rest(u, v)
+        return ops.number_density_rate(
+            u_all, v_all, x, y, hood.offsets, hood.indices, dist, s.constants.re_gradient, s.n_ppe
+        )
+
+    def _rhs_hs(self, state, hood, x, y, dist, n_star, u_star, v_star, dt) -> np.ndarray:
+        """(dt/n0) Dn/Dt with u* at r* (Khayyer & Gotoh 2009): -L q = b with q = dt^2 p is
+        L p = -(1/(n0 dt)) Dn/Dt. r* is where the matrix and the correction gradient are."""
+        n0 = self.system.constants.n0_gradient
+        return (dt / n0) * self._hs_rate(hood, x, y, dist, u_star, v_star)
+
+    def _rhs_hs_ecs(self, state, hood, x, y, dist, n_star, u_star, v_star, dt) -> np.ndarray:
+        """HS plus the error-compensating source of Khayyer & Gotoh (2011), dynamic coefficients:
+        (dt/n0) [Dn*/Dt + |e| (Dn/Dt)^k + |(dt/n0) (Dn/Dt)^k| (n0/dt) e], e = (n^k - n0)/n0,
+        with n^k and (Dn/Dt)^k (from u^n) at r^n."""
+        s = self.system
+        n0 = s.constants.n0_gradient
+        b = self._rhs_hs(state, hood, x, y, dist, n_star, u_star, v_star, dt)
+        n_k = ops.number_density(
+            hood.offsets, hood.indices, hood.distances, s.constants.re_gradient, s.n_ppe
+        )
+        error = (n_k - n0) / n0
+        rate_k = self._hs_rate(hood, state.x, state.y, hood.distances, state.u, state.v)
+        return b + (dt / n0) * np.abs(error) * rate_k + np.abs(dt * rate_k / n0) * error
+
+    def _rhs_mixed(self, state, hood, x, y, dist, n_star, u_star, v_star, dt) -> np.ndarray:
+        """-(1 - gamma) dt div u* + gamma (n^k - n0)/n0 (Tanaka & Masunaga 2010, times dt^2),
+        div u* at r* with the standard MPS divergence (ghosts at rest), n^k at r^n; the
+        quasi-compressible diagonal is added to the matrix in step()."""
+        s = self.system
+        c = s.constants
+        weight = self.options.ppe_mixed_weight
+        u_all, v_all = self._velocities_walls_at_rest(u_star, v_star)
+        div = ops.divergence(
+            u_all,
+            v_all,
+            x,
+            y,
+            hood.offsets,
+            hood.indices,
+            dist,
+            c.re_gradient,
+            c.gradient_coef,
+            s.n_ppe,
+        )
+        n_k = ops.number_density(hood.offsets, hood.indices, hood.distances, c.re_gradient, s.n_ppe)
+        return -(1.0 - weight) * dt * div + weight * (n_k - c.n0_gradient) / c.n0_gradient
+
+    # ------------------------------------------------------------------ shifting
+    def shift(self, new: State, hood: Neighbourhood, dt: float) -> None:
+        """Fickian shift of the fluid particles of `new` (Lind et al. 2012), in place.
+
+        Each moved particle's T, u and v are Taylor-corrected, phi += dr . grad phi, with the
+        corrected gradient at the unshifted r^{n+1} (without the correction the shift acts as
+        numerical diffusion); ghost values come from the step's mirror interpolation.
+        C is a particle label and moves unchanged.
+        """
+        s = self.system
+        c = s.constants
+        nf = s.n_fluid
+        dist = ops.pair_distances(new.x, new.y, hood.offsets, hood.indices, nf)
+        speed = np.sqrt(new.u * new.u + new.v * new.v)
+        dx, dy = shf.fickian_shift(
+            new.x,
+            new.y,
+            speed,
+            hood.offsets,
+            hood.indices,
+            dist,
+            s.l0,
+            self.options.shifting_coefficient,
+            dt,
+            nf,
+            SHIFT_MAX_FRACTION,
+        )
+        cx, cy = cons.corrected_gradient_coefficients(
+            new.x, new.y, hood.offsets, hood.indices, dist, c.re_gradient, c.n0_gradient, nf
+        )
+
+        def taylor(field_all: np.ndarray) -> np.ndarray:
+            gx = cons.pair_operator(field_all, cx, hood.offsets, hood.indices, nf)
+            gy = cons.pair_operator(field_all, cy, hood.offsets, hood.indices, nf)
+            return dx * gx + dy * gy
+
+        u_all, v_all = self._velocities_everywhere(hood, new.u, new.v)
+        if self.scheme.energy:
+            new.T = new.T + taylor(np.concatenate([new.T, self.ghost_temperature(hood, new.T)]))
+        new.u = new.u + taylor(u_all)
+        new.v = new.v + taylor(v_all)
+        new.x = new.x.copy()
+        new.y = new.y.copy()
+        new.x[:nf] += dx
+        new.y[:nf] += dy
 
     # ------------------------------------------------------------------ time step size
     def stable_dt(self, state: State) -> float:
@@ -493,3 +904,13 @@ class Stepper:
         basis = np.stack([dn, dn * dn], axis=1)
         coef, *_ = np.linalg.lstsq(basis, theta, rcond=None)
         return float(-coef[0])
+
+
+# ppe_source name -> the Stepper method building b of -L q = b (q = dt^2 p over the
+# pressure rows). Add a source here and in mps.options.PPE_SOURCES.
+PPE_RIGHT_HAND_SIDES = {
+    "density": Stepper._rhs_density,
+    "hs": Stepper._rhs_hs,
+    "hs-ecs": Stepper._rhs_hs_ecs,
+    "mixed": Stepper._rhs_mixed,
+}

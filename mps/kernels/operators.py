@@ -284,13 +284,15 @@ def drop_weak_couplings(indptr, cols, data, threshold):
 
 
 @nb.njit(cache=True)
-def pressure_system(x, y, offsets, indices, re_laplacian, re_density, coef, n_rows):
+def pressure_system(x, y, offsets, indices, re_laplacian, re_density, coef, n_rows, power=0):
     """The pressure step's pair work in one pass over the lists at positions (x, y).
 
     Returns (distances, number density at re_density over rows < n_rows, and the
     CSR (indptr, cols, data) of laplacian_matrix(..., re_laplacian, coef, n_rows,
     n_rows)): the same values as pair_distances, number_density and laplacian_matrix
     called one after the other, with each distance computed and read once.
+    power > 0: the pair weight is w(r) / r^power instead of w(r) (the matrix matched to
+    the velocity sources, see mps.stepper.MATCHED_POWER); power 0 is the standard matrix.
     """
     dist = np.empty(offsets[n_rows], dtype=np.float64)
     density = np.empty(n_rows, dtype=np.float64)
@@ -323,6 +325,8 @@ def pressure_system(x, y, offsets, indices, re_laplacian, re_density, coef, n_ro
             if r >= re_laplacian or j >= n_rows:
                 continue
             w = re_laplacian / r - 1.0
+            if power > 0:
+                w /= r**power
             diag -= w
             cols[m] = j
             data[m] = coef * w
@@ -330,3 +334,85 @@ def pressure_system(x, y, offsets, indices, re_laplacian, re_density, coef, n_ro
         cols[indptr[i]] = i
         data[indptr[i]] = coef * diag
     return dist, density, indptr, cols, data
+
+
+@nb.njit(cache=True, parallel=PARALLEL)
+def number_density_rate(u, v, x, y, offsets, indices, distances, re, n_rows):
+    """Dn_i/Dt = -sum_j (re/r^3) (r_ij . u_ij) for r < re: the time derivative of the
+    number density with w = re/r - 1 (dw/dr = -re/r^2), exact for the given velocities
+    (Khayyer & Gotoh 2009). u, v over every listed particle."""
+    out = np.empty(n_rows, dtype=np.float64)
+    for i in nb.prange(n_rows):
+        s = 0.0
+        for k in range(offsets[i], offsets[i + 1]):
+            r = distances[k]
+            if r < re:
+                j = indices[k]
+                s += ((u[j] - u[i]) * (x[j] - x[i]) + (v[j] - v[i]) * (y[j] - y[i])) * (
+                    re / (r * r * r)
+                )
+        out[i] = -s
+    return out
+
+
+@nb.njit(cache=True)
+def pair_matrix(coef, offsets, indices, n_rows, n_diag):
+    """The pair operator sum_k coef[k] (phi_j - phi_i) as CSR (indptr, cols, data, diagonal).
+
+    The pair_operator counterpart of laplacian_matrix: off-diagonal coef[k] for columns
+    j < n_rows, diagonal -sum coef[k] over columns j < n_diag (n_diag = every particle when
+    the ghost columns go in a ghost block). Pairs with coef[k] == 0 (outside the operator's
+    radius) are left out. Diagonal first in each row; its position in data is returned.
+    """
+    indptr = np.zeros(n_rows + 1, dtype=np.int32)
+    for i in range(n_rows):
+        c = 1
+        for k in range(offsets[i], offsets[i + 1]):
+            if indices[k] < n_rows and coef[k] != 0.0:
+                c += 1
+        indptr[i + 1] = indptr[i] + c
+    cols = np.empty(indptr[n_rows], dtype=np.int32)
+    data = np.empty(indptr[n_rows], dtype=np.float64)
+    diagonal = np.empty(n_rows, dtype=np.int32)
+    for i in range(n_rows):
+        m = indptr[i] + 1
+        diag = 0.0
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            a = coef[k]
+            if a == 0.0:
+                continue
+            if j < n_diag:
+                diag -= a
+            if j < n_rows:
+                cols[m] = j
+                data[m] = a
+                m += 1
+        cols[indptr[i]] = i
+        data[indptr[i]] = diag
+        diagonal[i] = indptr[i]
+    return indptr, cols, data, diagonal
+
+
+@nb.njit(cache=True)
+def pair_ghost_block(coef, offsets, indices, n_rows, first_ghost):
+    """CSR (indptr, cols, data) of coef[k] over rows < n_rows and ghost columns j - first_ghost
+    (the ghost part of pair_matrix, as ghost_block is of laplacian_matrix)."""
+    indptr = np.zeros(n_rows + 1, dtype=np.int32)
+    for i in range(n_rows):
+        c = 0
+        for k in range(offsets[i], offsets[i + 1]):
+            if indices[k] >= first_ghost and coef[k] != 0.0:
+                c += 1
+        indptr[i + 1] = indptr[i] + c
+    cols = np.empty(indptr[n_rows], dtype=np.int32)
+    data = np.empty(indptr[n_rows], dtype=np.float64)
+    for i in range(n_rows):
+        m = indptr[i]
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            if j >= first_ghost and coef[k] != 0.0:
+                cols[m] = j - first_ghost
+                data[m] = coef[k]
+                m += 1
+    return indptr, cols, data

@@ -38,6 +38,17 @@ def test_show_prints_resolved_toml_with_overrides(capsys):
             "--particles: MPS options do not apply",
         ),
         (["show", "hot_blob", "--set", "nonsense"], "--set = 'nonsense'"),
+        (["run", "hot_blob", "--ppe-source", "hl"], "ppe_source = 'hl': allowed: density, hs"),
+        (["run", "hot_blob", "--gradient", "cmps"], "gradient = 'cmps': allowed"),
+        (["run", "hot_blob", "--laplacian", "hl"], "laplacian = 'hl': allowed"),
+        (["run", "hot_blob", "--shifting", "xu"], "shifting = 'xu': allowed: none, fickian"),
+        (["run", "hot_blob", "--shifting-coefficient", "-1"], "shifting_coefficient = -1.0"),
+        (["run", "hot_blob", "--ppe-mixed-weight", "2"], "ppe_mixed_weight = 2.0"),
+        (["run", "hot_blob", "--ppe-compressibility", "-1"], "ppe_compressibility = -1.0"),
+        (
+            ["run", "hot_blob", "--solver", "projection", "--gradient", "lsmps"],
+            "--gradient: MPS options do not apply",
+        ),
     ],
 )
 def test_bad_input_exits_2_with_one_line(args, message):
@@ -52,3 +63,55 @@ def test_bad_input_exits_2_with_one_line(args, message):
 def test_help_works_for_every_command(command):
     result = run_cli(command, "--help")
     assert result.returncode == 0 and "usage:" in result.stdout
+
+
+def test_variant_flags_reach_the_options():
+    args = cli.build_parser().parse_args(
+        [
+            "run",
+            "hot_blob",
+            "--ppe-source",
+            "mixed",
+            "--ppe-mixed-weight",
+            "0.1",
+            "--ppe-compressibility",
+            "0.02",
+            "--gradient",
+            "corrected",
+            "--laplacian",
+            "lsmps",
+            "--shifting",
+            "fickian",
+            "--shifting-coefficient",
+            "3",
+        ]
+    )
+    options = cli._mps_options(args)
+    assert (options.ppe_source, options.ppe_mixed_weight, options.ppe_compressibility) == (
+        "mixed",
+        0.1,
+        0.02,
+    )
+    assert (options.gradient, options.laplacian, options.shifting) == (
+        "corrected",
+        "lsmps",
+        "fickian",
+    )
+    assert options.shifting_coefficient == 3.0
+
+
+def test_variant_run_is_recorded(tmp_path):
+    """A two-step run through the CLI records the variant in the run file's options."""
+    import json
+
+    from mps.io import options_of, read_run
+
+    out = tmp_path / "run.nc"
+    argv = ["run", "hot_blob", "--particles", "400", "--max-steps", "2", "--quiet"]
+    argv += ["--gradient", "corrected", "--laplacian", "lsmps", "--out", str(out)]
+    assert cli.main(argv) == 0
+    ds = read_run(out)
+    recorded = options_of(ds)
+    assert recorded["gradient"] == "corrected" and recorded["laplacian"] == "lsmps"
+    assert "viscosity:implicit@lsmps" in ds.attrs["mps_active_terms"].split(",")
+    assert json.loads(ds.attrs["phase_calls"])["ppe_solve"] == 2

@@ -27,13 +27,55 @@ def test_defaults_give_the_seed_lattice():
         ({"linear_solver": "gmres"}, "linear_solver"),
         ({"particles": 2500, "spacing": 0.02}, "particles"),
         ({"jitter_amplitude": 0.5}, "jitter_amplitude"),
-        ({"ppe_source": "hs"}, "ppe_source"),
+        ({"ppe_source": "hl"}, "ppe_source"),
         ({"checkpoint_every": -1}, "checkpoint_every"),
+        ({"ppe_mixed_weight": 1.5}, "ppe_mixed_weight"),
+        ({"ppe_mixed_weight": -0.1}, "ppe_mixed_weight"),
+        ({"ppe_compressibility": -1e-3}, "ppe_compressibility"),
+        ({"ppe_compressibility": float("inf")}, "ppe_compressibility"),
+        ({"gradient": "cmps"}, "gradient"),
+        ({"laplacian": "hl"}, "laplacian"),
+        ({"shifting": "xu"}, "shifting"),
+        ({"shifting_coefficient": 0.0}, "shifting_coefficient"),
+        ({"shifting_coefficient": "2"}, "shifting_coefficient"),
     ],
 )
 def test_bad_values_name_the_option(changes, option):
     with pytest.raises(OptionsError, match=option):
         MPSOptions(**changes)
+
+
+def test_variant_error_says_what_is_allowed():
+    with pytest.raises(OptionsError, match="gradient = 'cmps': allowed: min-reference, corrected"):
+        MPSOptions(gradient="cmps")
+    with pytest.raises(OptionsError, match=r"ppe_mixed_weight = 1.5: must be in \[0, 1\]"):
+        MPSOptions(ppe_mixed_weight=1.5)
+
+
+def test_defaults_are_the_seed_method():
+    o = MPSOptions()
+    assert (o.ppe_source, o.gradient, o.laplacian, o.shifting) == (
+        "density",
+        "min-reference",
+        "standard",
+        "none",
+    )
+
+
+def test_variants_from_toml_and_recorded(tmp_path: Path):
+    path = tmp_path / "variants.toml"
+    path.write_text(
+        '[mps]\nppe_source = "mixed"\nppe_mixed_weight = 0.1\nppe_compressibility = 0.01\n'
+        'gradient = "lsmps"\nlaplacian = "lsmps"\nshifting = "fickian"\n'
+        "shifting_coefficient = 3.0\n"
+    )
+    options = MPSOptions.from_toml(path)
+    recorded = options.to_dict()  # what run files store (mps.io, attrs["options"])
+    assert recorded["ppe_source"] == "mixed" and recorded["ppe_mixed_weight"] == 0.1
+    assert recorded["ppe_compressibility"] == 0.01 and recorded["gradient"] == "lsmps"
+    assert recorded["laplacian"] == "lsmps" and recorded["shifting"] == "fickian"
+    assert recorded["shifting_coefficient"] == 3.0
+    assert MPSOptions.from_dict(recorded) == options
 
 
 def test_unknown_key_is_an_error():
