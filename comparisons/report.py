@@ -20,7 +20,7 @@ from mps.io import atomic_write_text
 from mps.provenance import code_version, library_versions, machine
 
 REPORT_DIR = Path(__file__).resolve().parent.parent / "reports"
-OPTIONAL_STUDIES = ("heavy_layer", "convergence", "pareto", "stability")
+OPTIONAL_STUDIES = ("heavy_layer", "convergence", "pareto", "stability", "variants")
 
 
 def interpolation_section(quick: bool, out_dir: Path) -> StudyResult:
@@ -97,6 +97,17 @@ def study_answers(sections: list[StudyResult]) -> str:
             f"- **Does MPS converge?** Observed order of the RMS error of T in l0 (fit of log "
             f"error against log l0): {fits}. A second-order method would show 2."
         )
+    heavy = by_name.get("heavy_layer", {})
+    if heavy.get("maxima"):
+        counts_text = "; ".join(
+            f"{label}: {len(found)} (" + ", ".join(f"t = {t:.3f}" for t, _, _ in found) + ")"
+            for label, found in heavy["maxima"].items()
+            if found
+        )
+        lines.append(
+            "- **Does MPS show the seed's sudden kinetic-energy maxima (Fig. 3)?** Maxima found "
+            f"(first one included): {counts_text}."
+        )
     pareto = by_name.get("pareto", {})
     if pareto.get("front"):
         lines.append(
@@ -120,6 +131,9 @@ def study_answers(sections: list[StudyResult]) -> str:
             )
             + "."
         )
+    lines += [
+        line for line in by_name.get("variants", {}).get("answers", []) if line.startswith("- ")
+    ]
     return "\n".join(lines) + ("\n" if lines else "")
 
 

@@ -46,6 +46,12 @@ PEAK_PROMINENCE = 0.35
 # Steady-state values are means over the last STEADY_WINDOW of a benard run.
 STEADY_WINDOW = 0.1
 BENARD_REFERENCES = ("projection", "fipy", "pypde")  # all support free-slip walls
+# Beside the seed's method, the heavy layer with the MPS variant that fixed the lattice
+# start and the onset in the variants study (mps.options; tests/verification/
+# test_mps_variants.py): the corrected gradient with Fickian shifting.
+VARIANT_OPTIONS = {"gradient": "corrected", "shifting": "fickian"}
+VARIANT_NAME = "corrected gradient + Fickian shifting"
+VARIANT_LABEL = "mps corrected+fickian heavy_layer"
 # End time of both scenes in this study (the seed gives none); chosen from the runs, see
 # END_TIME_REASON, which the report prints.
 END_TIME = 0.6
@@ -79,10 +85,13 @@ def study_scene(name: str, end_time: float, step: float) -> Scene:
     return scene.replace(end_time=float(end_time), output_times=outputs)
 
 
-def mps_spec(scene: Scene, particles: int, label: str) -> RunSpec:
+def mps_spec(
+    scene: Scene, particles: int, label: str, variant: dict[str, Any] | None = None
+) -> RunSpec:
     from mps.options import MPSOptions
 
-    options = MPSOptions.from_dict({"particles": particles, "arrangement": "relaxed"})
+    chosen = {"particles": particles, "arrangement": "relaxed", **(variant or {})}
+    options = MPSOptions.from_dict(chosen)
     return RunSpec("mps", scene, options.to_dict(), label=label)
 
 
@@ -96,6 +105,9 @@ def study_specs(p: HeavyPlan) -> dict[str, RunSpec]:
     for name, scene in scenes.items():
         specs[f"mps {name}"] = mps_spec(scene, p.particles, f"mps {name}")
         specs[f"fipy {name}"] = RunSpec("fipy", scene, {"grid": p.grid}, label=f"fipy {name}")
+    specs[VARIANT_LABEL] = mps_spec(
+        scenes["heavy_layer"], p.particles, VARIANT_LABEL, VARIANT_OPTIONS
+    )
     for solver in BENARD_REFERENCES:
         if solver != "fipy":
             specs[f"{solver} benard"] = RunSpec(
@@ -204,14 +216,16 @@ def figure_kinetic_energy(
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True, constrained_layout=True)
     for ax, solver in zip(axes, ("mps", "fipy")):
-        for scene, style in (("benard", "--"), ("heavy_layer", "-")):
-            label = f"{solver} {scene}"
+        curves = [(f"{solver} benard", "--"), (f"{solver} heavy_layer", "-")]
+        if solver == "mps":
+            curves.append((VARIANT_LABEL, "-"))
+        for label, style in curves:
             if label not in series:
                 continue
             ax.plot(*series[label], style, lw=1.2, label=label)
             if maxima.get(label):
                 tm, km, _ = zip(*maxima[label])
-                ax.plot(tm, km, "v", ms=6, label=f"maxima of {scene}")
+                ax.plot(tm, km, "v", ms=6, label=f"maxima of {label}")
         ax.set_xlabel("t (nondimensional)")
         ax.set_title("MPS, arrangement (a)" if solver == "mps" else "FiPy finite volume")
         ax.legend(fontsize=7)
@@ -347,7 +361,7 @@ def run_study(
     figures = [figure_kinetic_energy(series, maxima, out_dir / "fig3_kinetic_energy.png", command)]
     heavy = {
         label: heavy_series(runs[label])
-        for label in ("mps heavy_layer", "fipy heavy_layer")
+        for label in ("mps heavy_layer", VARIANT_LABEL, "fipy heavy_layer")
         if label in runs
     }
     fipy_heavy = runs.get("fipy heavy_layer")
@@ -390,6 +404,9 @@ def run_study(
         "failed": failed,
         "wall_times": {label: wall_time(ds) for label, ds in runs.items()},
         "composition_check": particle_composition_check(mps_heavy) if mps_heavy else None,
+        "variant_composition_check": (
+            particle_composition_check(runs[VARIANT_LABEL]) if VARIANT_LABEL in runs else None
+        ),
         "fipy_spread": _fipy_spread(fipy_heavy) if fipy_heavy is not None else None,
         "heavy_final": {
             label: {
@@ -440,6 +457,10 @@ def _fipy_spread(ds: xr.Dataset) -> dict[str, float]:
     }
 
 
+def _options_text(options: dict[str, Any]) -> str:
+    return ", ".join(f"{k} = {v}" for k, v in options.items())
+
+
 def _maxima_text(found: list[tuple[float, float, float]]) -> str:
     if not found:
         return "none"
@@ -454,7 +475,9 @@ def _markdown(numbers: dict[str, Any], command: str) -> str:
         "",
         f"MPS: {p.particles} particles from arrangement (a) (the relaxed Benard arrangement); "
         f"FiPy: {p.grid} x {p.grid} cells, composition advected by a TVD scheme with no "
-        f"diffusion. Both run to t = {p.end_time:g}: {END_TIME_REASON}.",
+        f"diffusion. Both run to t = {p.end_time:g}: {END_TIME_REASON}. Beside the seed's "
+        f"method, the heavy layer also runs with the MPS variant {VARIANT_NAME} "
+        f"(`{_options_text(VARIANT_OPTIONS)}`, same arrangement (a)).",
         "",
         numbers["arrangement_note"],
         "",
@@ -466,20 +489,29 @@ def _markdown(numbers: dict[str, Any], command: str) -> str:
         "| run | number of maxima | after the first | (time, kinetic energy) |",
         "|---|---|---|---|",
     ]
-    for label in ("mps benard", "mps heavy_layer", "fipy benard", "fipy heavy_layer"):
+    for label in (
+        "mps benard",
+        "mps heavy_layer",
+        VARIANT_LABEL,
+        "fipy benard",
+        "fipy heavy_layer",
+    ):
         if label in mx:
             found = mx[label]
             lines.append(
                 f"| {label} | {len(found)} | {max(0, len(found) - 1)} | {_maxima_text(found)} |"
             )
-    check = numbers["composition_check"]
-    if check is not None:
-        lines += [
-            "",
-            f"MPS heavy particles: {check['heavy_count_first']} at t = 0, between "
-            f"{check['heavy_count_min']} and {check['heavy_count_max']} at every snapshot; the "
-            f"values C takes on fluid particles: {check['C_values']}.",
-        ]
+    for name, check in (
+        ("MPS", numbers["composition_check"]),
+        (f"MPS with {VARIANT_NAME}", numbers["variant_composition_check"]),
+    ):
+        if check is not None:
+            lines += [
+                "",
+                f"{name} heavy particles: {check['heavy_count_first']} at t = 0, between "
+                f"{check['heavy_count_min']} and {check['heavy_count_max']} at every snapshot; "
+                f"the values C takes on fluid particles: {check['C_values']}.",
+            ]
     spread = numbers["fipy_spread"]
     if spread is not None:
         lines += [

@@ -36,8 +36,14 @@ class Variant:
     changes: dict[str, Any]
 
 
+# MPS method variants (issue 8) in the quick set; the full set has every available one.
+QUICK_METHOD_VARIANTS = ("gradient corrected", "shifting fickian")
+
+
 def variants(quick: bool) -> list[Variant]:
     """MPS option variants, each one change from the defaults (at N = VARIANT_N, lattice)."""
+    from comparisons.studies.variants import variants_named
+
     out = [
         Variant("courant 0.1", {"courant": 0.1}),
         Variant("courant 0.4", {"courant": 0.4}),
@@ -53,7 +59,9 @@ def variants(quick: bool) -> list[Variant]:
             Variant("re_gradient 3.1", {"re_gradient": 3.1}),
             Variant("linear_solver direct", {"linear_solver": "direct"}),
         ]
-    return out
+    # Only the variants mps.options accepts (the others are listed by the variants study).
+    method = variants_named(QUICK_METHOD_VARIANTS if quick else None)
+    return out + [Variant(v.name, dict(v.changes)) for v in method]
 
 
 def variant_counts(quick: bool) -> tuple[int, ...]:

@@ -1,8 +1,9 @@
 """Stability stress tests of MPS (issue 7, must 3).
 
 Sweeps, each one change from the default MPS run on `hot_blob`: the Courant
-number, Ra, Pr, the initial disorder (jitter amplitude), and in the full set a
-long `benard` run to t = 1. Each run's outcome is one of
+number, Ra, Pr, the initial disorder (jitter amplitude), the MPS method variants
+(issue 8, those mps.options accepts; comparisons.studies.variants), and in the full
+set a long `benard` run to t = 1. Each run's outcome is one of
 
 - "stable, accurate": ran to its end, no drift, error below the threshold;
 - "stable, inaccurate": ran to its end, no drift, error above the threshold;
@@ -86,6 +87,8 @@ class StabilityPlan:
     ra_end_time: float
     reference_grid: int
     long_run: bool
+    # MPS method variants (issue 8) by name, run as their own sweep; None: every available one.
+    method_variants: tuple[str, ...] | None = None
 
 
 def plan(quick: bool) -> StabilityPlan:
@@ -99,6 +102,7 @@ def plan(quick: bool) -> StabilityPlan:
             ra_end_time=0.0025,
             reference_grid=100,
             long_run=False,
+            method_variants=("ppe hs-ecs", "gradient corrected", "shifting fickian"),
         )
     return StabilityPlan(
         counts=(625, 2500),
@@ -126,9 +130,16 @@ def benard_long() -> Scene:
 
 
 def stress_runs(p: StabilityPlan) -> list[StressRun]:
+    from comparisons.studies.variants import variants_named
+
     base = conv.study_scene(conv.OUTPUT_STEP)  # shares its default runs with convergence
     out: list[StressRun] = []
+    # Only the variants mps.options accepts; the value is the variant's place in this list.
+    method = variants_named(p.method_variants)
     for n in p.counts:
+        for i, v in enumerate(method):
+            run = _mps(base, n, "lattice", v.name, dict(v.changes))
+            out.append(StressRun(run, "variant", float(i), None))
         for c in p.courant:
             changes = {} if c == 0.2 else {"courant": c}
             out.append(
@@ -312,6 +323,7 @@ def run_study(
             "value": s.value,
             "particles": s.run.particles,
             "scene": s.run.spec.scene_name,
+            "tag": s.run.variant,
         }
         if is_failure(path):
             record = json.loads(Path(path).read_text())
@@ -373,7 +385,9 @@ def figure_maps(rows: list[dict[str, Any]], out: Path, command: str) -> Path:
     from matplotlib.lines import Line2D
 
     sweeps = [
-        s for s in ("courant", "Ra", "Pr", "jitter", "long") if any(r["sweep"] == s for r in rows)
+        s
+        for s in ("courant", "Ra", "Pr", "jitter", "variant", "long")
+        if any(r["sweep"] == s for r in rows)
     ]
     counts = sorted({r["particles"] for r in rows})
     fig, axes = plt.subplots(
@@ -388,6 +402,7 @@ def figure_maps(rows: list[dict[str, Any]], out: Path, command: str) -> Path:
         "Ra": "Ra (nondimensional)",
         "Pr": "Pr (nondimensional)",
         "jitter": "jitter amplitude / l0 (nondimensional)",
+        "variant": "MPS method variant",
         "long": "benard end time (nondimensional)",
     }
     for ax, sweep in zip(axes[0], sweeps):
@@ -416,6 +431,16 @@ def figure_maps(rows: list[dict[str, Any]], out: Path, command: str) -> Path:
                 )
         if sweep in ("Ra", "Pr", "courant"):
             ax.set_xscale("log")
+        if sweep == "variant":
+            names = {r["value"]: r["tag"] for r in chosen}
+            ax.set_xticks(
+                sorted(names),
+                [names[v] for v in sorted(names)],
+                rotation=30,
+                ha="right",
+                fontsize=7,
+            )
+            ax.set_xlim(min(names) - 0.5, max(names) + 0.5)
         ax.set_yticks(range(len(counts)))
         ax.set_yticklabels([f"N={n}" for n in counts])
         ax.set_ylim(-0.7, len(counts) - 0.3)
