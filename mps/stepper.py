@@ -32,6 +32,7 @@ density, and so the pressure correction, sees them so (Stepper._velocities_walls
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -72,6 +73,12 @@ VELOCITY_SOURCES = ("hs", "hs-ecs", "mixed")
 # Fickian shifting: no particle moves more than this fraction of l0 in one shift
 # (a guard for the first steps of a disordered start; Lind et al. 2012 need none).
 SHIFT_MAX_FRACTION = 0.2
+# Start each implicit solve from phi^n + (dt / dt_prev) x the last step's increment of that
+# field (u* - u^n, T^{n+1} - T^n) instead of the right-hand side. Measured on hot_blob
+# (2026-12-14): viscosity 3.54 -> 3.00 BiCGSTAB iterations per solve, diffusion 2 -> 1 at
+# N = 2500 (steps 3-40); viscosity 7.0 -> 6.3 at N = 40,000 (steps 3-10). Forgotten at a
+# checkpoint (reset_preconditioners), so a resumed run starts the same way.
+IMPLICIT_EXTRAPOLATE = True
 
 
 def _solution_scale(
@@ -101,6 +108,62 @@ def matched_coefficient(system: ParticleSystem) -> float:
     r = np.hypot(offsets[:, 0], offsets[:, 1])
     r = r[(r > 0.0) & (r < re)]
     return 2.0 * DIMENSION / float(np.sum((re / r - 1.0) * r**2 / r**MATCHED_POWER))
+
+
+def jacobi_bicgstab(
+    product: Callable[[np.ndarray], np.ndarray],
+    alpha: float,
+    b: np.ndarray,
+    x0: np.ndarray,
+    inv_diag: np.ndarray,
+    rtol: float,
+    atol: float,
+    maxiter: int,
+) -> tuple[np.ndarray, int, int]:
+    """Jacobi-preconditioned BiCGSTAB on M x = x - alpha product(x): (x, iterations, info).
+
+    The iteration, stopping tests and return codes of scipy.sparse.linalg.bicgstab (scipy
+    1.17: 0, -10 rho breakdown, -11 omega breakdown, maxiter), with its vector work in five
+    fused passes per iteration (mps.kernels.operators bicgstab_*) instead of about twenty;
+    dots are summed in order (scipy's BLAS dots differ at rounding level). iterations
+    counts full iterations, as scipy's callback does.
+    """
+    bnorm = float(np.linalg.norm(b))
+    if bnorm == 0.0:
+        return b.copy(), 0, 0
+    stop = max(float(atol), rtol * bnorm)
+    x = np.array(x0, dtype=np.float64, copy=True)
+    r = b - (x - alpha * product(x)) if x.any() else b.copy()
+    rtilde = r.copy()
+    p, v, phat, shat, t = (np.empty_like(r) for _ in range(5))
+    rr = float(r @ r)
+    rho = rr
+    rhotol = np.finfo(np.float64).eps ** 2
+    rho_prev = omega = step = 0.0
+    for iteration in range(maxiter):
+        if math.sqrt(rr) < stop:
+            return x, iteration, 0
+        if abs(rho) < rhotol:
+            return x, iteration, -10
+        beta = 0.0
+        if iteration > 0:
+            if abs(omega) < rhotol:
+                return x, iteration, -11
+            beta = (rho / rho_prev) * (step / omega)
+        ops.bicgstab_direction(p, r, v, beta, omega, inv_diag, phat, iteration == 0)
+        rv, _ = ops.bicgstab_operator(phat, product(phat), alpha, rtilde, v)
+        if rv == 0.0:
+            return x, iteration, -11
+        step = rho / rv
+        ss = ops.bicgstab_half_step(r, v, step, inv_diag, shat)
+        if math.sqrt(ss) < stop:
+            x += step * phat
+            return x, iteration, 0
+        ts, tt = ops.bicgstab_operator(shat, product(shat), alpha, r, t)
+        omega = ts / tt
+        rho_prev = rho
+        rr, rho = ops.bicgstab_update(x, phat, shat, step, omega, r, t, rtilde)
+    return x, maxiter, maxiter
 
 
 class ImplicitSolveError(RuntimeError):
@@ -147,9 +210,8 @@ class Neighbourhood:
     indices: np.ndarray
     distances: np.ndarray
     mirror: sp.csr_matrix  # (ghost x fluid) interpolation at mirror points
-    laplacian: sp.csr_matrix | None = None  # fluid rows at r^n, diagonal over all neighbours
+    laplacian: sp.csr_matrix | None = None  # fluid rows x all particles at r^n ([L_ff | L_fg])
     laplacian_diagonal: np.ndarray | None = None
-    ghost_coupling: sp.csr_matrix | None = None  # fluid rows x ghost columns
     lsmps_laplacian: np.ndarray | None = None  # per-pair LSMPS Laplacian coefficients at r^n
 
 
@@ -286,6 +348,8 @@ class Stepper:
         self.implicit_iterations: dict[str, int] = {}  # last BiCGSTAB count per phase
         self.ppe_totals = [0, 0, 0.0]  # solves, iterations, largest residual (every step)
         self._static: Neighbourhood | None = None  # reused when nothing moves
+        # field -> (step, dt, phi^{n+1} - phi^n of the implicit solve): see _implicit_guess
+        self._increments: dict[str, tuple[int, float, np.ndarray]] = {}
         self.neighbourhood: Neighbourhood | None = None
 
     # ------------------------------------------------------------------ state
@@ -367,28 +431,33 @@ class Stepper:
         return hood.lsmps_laplacian
 
     def _fluid_laplacian(self, hood: Neighbourhood) -> tuple[sp.csr_matrix, np.ndarray]:
-        if hood.laplacian is None and self.options.laplacian == "lsmps":
-            s = self.system
-            with self.timer.phase("assembly"):
-                indptr, cols, data, diag = ops.pair_matrix(
-                    hood.lsmps_laplacian, hood.offsets, hood.indices, s.n_fluid, s.n_total
-                )
-                hood.laplacian = sp.csr_matrix((data, cols, indptr), shape=(s.n_fluid, s.n_fluid))
-                hood.laplacian_diagonal = diag
+        """The Laplacian at r^n over fluid rows and every particle's column, [L_ff | L_fg]
+        (ghost column j is particle j), and the position of each row's diagonal in its data."""
         if hood.laplacian is None:
             s = self.system
             c = s.constants
             with self.timer.phase("assembly"):
-                indptr, cols, data, diag = ops.laplacian_matrix(
-                    hood.offsets,
-                    hood.indices,
-                    hood.distances,
-                    c.re_laplacian,
-                    c.laplacian_coef,
-                    s.n_fluid,
-                    s.n_total,
-                )
-                hood.laplacian = sp.csr_matrix((data, cols, indptr), shape=(s.n_fluid, s.n_fluid))
+                if self.options.laplacian == "lsmps":
+                    l_ptr, l_cols, l_data, diag = ops.pair_matrix(
+                        hood.lsmps_laplacian, hood.offsets, hood.indices, s.n_fluid, s.n_total
+                    )
+                    g_ptr, g_cols, g_data = ops.pair_ghost_block(
+                        hood.lsmps_laplacian, hood.offsets, hood.indices, s.n_fluid, s.n_fluid
+                    )
+                    indptr, cols, data = ops.join_ghost_columns(
+                        l_ptr, l_cols, l_data, g_ptr, g_cols, g_data, s.n_fluid
+                    )
+                    diag = diag - l_ptr[:-1] + indptr[:-1]  # where each row starts now
+                else:
+                    indptr, cols, data, diag = ops.laplacian_rows(
+                        hood.offsets,
+                        hood.indices,
+                        hood.distances,
+                        c.re_laplacian,
+                        c.laplacian_coef,
+                        s.n_fluid,
+                    )
+                hood.laplacian = sp.csr_matrix((data, cols, indptr), shape=(s.n_fluid, s.n_total))
                 hood.laplacian_diagonal = diag
         return hood.laplacian, hood.laplacian_diagonal
 
@@ -414,12 +483,14 @@ class Stepper:
         source: np.ndarray | None,
         phase: str,
         scale: float = 0.0,
+        guess: np.ndarray | None = None,
     ) -> np.ndarray:
         """phi + dt (diffusivity lap phi + source), implicit or explicit.
 
         Ghost values are ghost_sign * (mirror @ phi) + ghost_offset, of the same time
         level as the fluid values they reflect. `scale`: the size of the field phi is a part
         of (the speed, for a velocity component), for the implicit solve's absolute floor.
+        `guess`: the implicit solve's start (default: the right-hand side).
         """
         s = self.system
         c = s.constants
@@ -445,98 +516,86 @@ class Stepper:
                     out += dt * source
             return out
         L, diag = self._fluid_laplacian(hood)
-        G = self._ghost_coupling(hood)
+        alpha = dt * diffusivity
         with self.timer.phase(phase):
-            alpha = dt * diffusivity
+            nf = L.shape[0]
             # Ghost values are sign * (mirror @ phi) + offset, taken implicitly: the matrix
-            # gains alpha * G diag(sign) mirror; the offsets go to the right-hand side.
+            # gains alpha * L_fg diag(sign) mirror; the offsets go to the right-hand side.
             rhs = phi.copy()
             if np.any(ghost_offset):
-                rhs += alpha * (G @ ghost_offset)
+                offsets = np.zeros(L.shape[1])
+                offsets[nf:] = ghost_offset
+                rhs += alpha * (L @ offsets)
             if source is not None:
                 rhs += dt * source
-            # M x = x - alpha (L x + G (sign * (mirror @ x))), applied without assembling the
-            # sum: assembling L + G diag(sign) mirror in Numba each step cost 0.39 s of CPU
-            # over the hot_blob N = 2500 run and saved 0.1 s in the solves (2026-12-14).
+            # M x = x - alpha [L_ff | L_fg] [x; sign * (mirror @ x)], applied without
+            # assembling the product: assembling L + G diag(sign) mirror in Numba each step
+            # cost 0.39 s of CPU over the hot_blob N = 2500 run and saved 0.1 s in the solves
+            # (2026-12-14). One product with the joined matrix instead of L x + G g saves
+            # G's pass over the fluid rows and a sum. (Scaling the matrix to I - alpha L
+            # once per solve cost 2.4-3.0 ms at N = 40,000, about what it saved: 0.1 ms per
+            # product over the step's 25-30 products, 2026-12-14.)
             mirror = hood.mirror
+            joined = np.empty(L.shape[1])
 
-            def apply(x, L=L, G=G, sign=ghost_sign, alpha=alpha):
-                return x - alpha * (L @ x + G @ (sign * (mirror @ x)))
+            def product(x, L=L, sign=ghost_sign, joined=joined):
+                joined[:nf] = x
+                np.multiply(sign, mirror @ x, out=joined[nf:])
+                return L @ joined
 
-            M = spla.LinearOperator(L.shape, matvec=apply, dtype=np.float64)
             # Jacobi on I - alpha L. (An AMG V-cycle of I - alpha L as the preconditioner
             # stalled BiCGSTAB: 231 and 1000+ iterations at N = 40,000, 2026-12-14.)
             inv_diag = 1.0 / (1.0 - alpha * L.data[diag])
-            precondition = spla.LinearOperator(
-                L.shape, matvec=lambda r: inv_diag * r, dtype=np.float64
-            )
-            count = [0]
-
-            def tick(_):
-                count[0] += 1
-
-            out, info = spla.bicgstab(
-                M,
+            out, iterations, info = jacobi_bicgstab(
+                product,
+                alpha,
                 rhs,
                 # The right-hand side (old value plus the sources) is closer to the answer than
                 # the old value: viscosity at N = 40,000 took 7 iterations from it, 8 from u^n
-                # (4 and 3 at N = 2500; 2026-12-14).
-                x0=rhs,
-                rtol=self.options.tolerance,
+                # (4 and 3 at N = 2500; 2026-12-14). The step passes a better one (see
+                # IMPLICIT_EXTRAPOLATE).
+                rhs if guess is None else guess,
+                inv_diag,
+                self.options.tolerance,
                 # An absolute floor at the solution's scale: a component that is only
                 # round-off (|rhs| ~ 1e-13 beside a speed of 100) cannot reach rtol relative
                 # to itself, and BiCGSTAB broke down there (info -10: scipy's breakdown tests
                 # are absolute, eps^2, 2026-12-14). IMPLICIT_FLOOR keeps the floor below
                 # rtol |rhs| unless the component is under 1e-3 of the field's scale, so
                 # ordinary solves stop where they did.
-                atol=IMPLICIT_FLOOR
+                IMPLICIT_FLOOR
                 * self.options.tolerance
-                * _solution_scale(phi, ghost_offset, source, dt, scale, L.shape[0]),
-                M=precondition,
-                callback=tick,
-                maxiter=IMPLICIT_MAXITER,
+                * _solution_scale(phi, ghost_offset, source, dt, scale, nf),
+                IMPLICIT_MAXITER,
             )
-            self.implicit_iterations[phase] = count[0]
+            self.implicit_iterations[phase] = iterations
             if info != 0:
                 raise ImplicitSolveError(
                     f"{phase}: BiCGSTAB did not reach the relative residual "
-                    f"{self.options.tolerance} in {count[0]} iterations (info {info})"
+                    f"{self.options.tolerance} in {iterations} iterations (info {info})"
                 )
         return out
 
     def reset_preconditioners(self) -> None:
-        """Rebuild every reusable preconditioner at the next solve (after a checkpoint)."""
+        """Rebuild every reusable preconditioner at the next solve (after a checkpoint), and
+        forget the implicit solves' history (a resumed run starts them the same way)."""
         self.pressure.force_rebuild = True
+        self._increments = {}
 
-    def _ghost_coupling(self, hood: Neighbourhood) -> sp.csr_matrix:
-        """coef w_ig over fluid rows and ghost columns (the ghost part of the Laplacian)."""
-        if hood.ghost_coupling is None and self.options.laplacian == "lsmps":
-            s = self.system
-            with self.timer.phase("assembly"):
-                indptr, cols, data = ops.pair_ghost_block(
-                    hood.lsmps_laplacian, hood.offsets, hood.indices, s.n_fluid, s.n_fluid
-                )
-                hood.ghost_coupling = sp.csr_matrix(
-                    (data, cols, indptr), shape=(s.n_fluid, s.n_ghost)
-                )
-        if hood.ghost_coupling is None:
-            s = self.system
-            c = s.constants
-            with self.timer.phase("assembly"):
-                indptr, cols, data = ops.ghost_block(
-                    hood.offsets,
-                    hood.indices,
-                    hood.distances,
-                    c.re_laplacian,
-                    c.laplacian_coef,
-                    s.n_fluid,
-                    s.n_fluid,
-                    s.n_ghost,
-                )
-                hood.ghost_coupling = sp.csr_matrix(
-                    (data, cols, indptr), shape=(s.n_fluid, s.n_ghost)
-                )
-        return hood.ghost_coupling
+    def _implicit_guess(self, name: str, state: State, phi: np.ndarray, dt: float):
+        """Start of the implicit solve of field `name`: phi^n + (dt/dt_prev) (the last step's
+        increment of the solve), when the last step was state.step - 1; else None (the
+        right-hand side). See IMPLICIT_EXTRAPOLATE."""
+        last = self._increments.get(name)
+        if not IMPLICIT_EXTRAPOLATE or last is None:
+            return None
+        step, dt_prev, increment = last
+        if step != state.step - 1 or increment.shape != phi.shape:
+            return None
+        return phi + (dt / dt_prev) * increment
+
+    def _remember_increment(self, name: str, state: State, old: np.ndarray, new, dt: float):
+        self._increments[name] = (state.step, dt, new - old)
 
     # ------------------------------------------------------------------ the step
     def step(self, state: State, dt: float) -> State:
@@ -573,6 +632,7 @@ class Stepper:
                 None,
                 "viscosity_solve",
                 scale=speed,
+                guess=self._implicit_guess("u", state, state.u, dt),
             )
             v_star = self.diffuse(
                 hood,
@@ -585,7 +645,10 @@ class Stepper:
                 force,
                 "viscosity_solve",
                 scale=speed,
+                guess=self._implicit_guess("v", state, state.v, dt),
             )
+            self._remember_increment("u", state, state.u, u_star, dt)
+            self._remember_increment("v", state, state.v, v_star, dt)
             x = state.x.copy()
             y = state.y.copy()
             x[:nf] += dt * u_star
@@ -642,7 +705,9 @@ class Stepper:
                 sc.diffusion,
                 None,
                 "diffusion_solve",
+                guess=self._implicit_guess("T", state, state.T, dt),
             )
+            self._remember_increment("T", state, state.T, new.T, dt)
         if sc.flow and self.options.shifting == "fickian":
             with self.timer.phase("shifting"):
                 self.shift(new, hood, dt)

@@ -187,7 +187,12 @@ def _symmetric_search(x, y, radius, start, order, x0, y0, cell, ncx, ncy):
     Particle a (in cell order) meets the later particles of its own cell and every
     particle of the cells after it in the stencil (the row above and the cells to its
     right); each pair found is written to both rows. Measured 1.6x faster than visiting
-    the whole stencil from both ends (hot_blob N = 2500, 2026-12-14).
+    the whole stencil from both ends (hot_blob N = 2500, 2026-12-14). Pairs are stored
+    as particle indices and counted as they are found (not in a separate pass over the
+    pairs through the cell order), and gathers and scatters index with unsigned integers
+    (no wraparound test, see mps.kernels.operators UNSIGNED): the same lists in 0.75-0.85
+    of the CPU time at N = 40,000 (CPU medians 40-48 -> 34-38 ms on a loaded machine,
+    2026-12-14).
     """
     n = x.size
     r2 = radius * radius
@@ -219,14 +224,18 @@ def _symmetric_search(x, y, radius, start, order, x0, y0, cell, ncx, ncy):
         for a in range(start[c], start[c + 1]):
             px = xs[a]
             py = ys[a]
+            pi = order[a]
+            first = m
             for b in range(a + 1, start[c + 1]):
-                dx = xs[b] - px
-                dy = ys[b] - py
+                dx = xs[np.uint64(b)] - px
+                dy = ys[np.uint64(b)] - py
                 d2 = dx * dx + dy * dy
                 if d2 < r2:
-                    pair_a[m] = a
-                    pair_b[m] = b
+                    j = order[np.uint64(b)]
+                    pair_a[m] = pi
+                    pair_b[m] = j
                     pair_d[m] = np.sqrt(d2)
+                    counts[np.uint64(j)] += 1
                     m += 1
             for gy in range(cy, min(cy + reach + 1, ncy)):
                 lo = gy * ncx + (cx + 1 if gy == cy else max(cx - reach, 0))
@@ -234,17 +243,17 @@ def _symmetric_search(x, y, radius, start, order, x0, y0, cell, ncx, ncy):
                 if hi <= lo:
                     continue
                 for b in range(start[lo], start[hi]):
-                    dx = xs[b] - px
-                    dy = ys[b] - py
+                    dx = xs[np.uint64(b)] - px
+                    dy = ys[np.uint64(b)] - py
                     d2 = dx * dx + dy * dy
                     if d2 < r2:
-                        pair_a[m] = a
-                        pair_b[m] = b
+                        j = order[np.uint64(b)]
+                        pair_a[m] = pi
+                        pair_b[m] = j
                         pair_d[m] = np.sqrt(d2)
+                        counts[np.uint64(j)] += 1
                         m += 1
-    for k in range(m):
-        counts[order[pair_a[k]]] += 1
-        counts[order[pair_b[k]]] += 1
+            counts[pi] += m - first
     offsets = np.zeros(n + 1, dtype=np.int32)
     for i in range(n):
         offsets[i + 1] = offsets[i] + counts[i]
@@ -252,13 +261,15 @@ def _symmetric_search(x, y, radius, start, order, x0, y0, cell, ncx, ncy):
     indices = np.empty(offsets[n], dtype=np.int32)
     distances = np.empty(offsets[n], dtype=np.float64)
     for k in range(m):
-        i = order[pair_a[k]]
-        j = order[pair_b[k]]
-        indices[fill[i]] = j
-        distances[fill[i]] = pair_d[k]
+        i = np.uint64(pair_a[k])
+        j = np.uint64(pair_b[k])
+        fi = np.uint64(fill[i])
+        fj = np.uint64(fill[j])
+        indices[fi] = j
+        distances[fi] = pair_d[k]
         fill[i] += 1
-        indices[fill[j]] = i
-        distances[fill[j]] = pair_d[k]
+        indices[fj] = i
+        distances[fj] = pair_d[k]
         fill[j] += 1
     return offsets, indices, distances
 

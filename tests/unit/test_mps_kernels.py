@@ -129,3 +129,63 @@ def test_drop_weak_couplings_keeps_a_symmetric_graph_laplacian(jittered):
     assert np.array_equal(B, B.T)
     _close(B.sum(axis=1), np.zeros(m))
     assert 0 < kept.sum() < (off & (A != 0)).sum()  # something dropped, something kept
+
+
+def test_laplacian_rows_join_the_fluid_and_ghost_blocks(jittered):
+    """[L_ff | L_fg] of the implicit solves from one pass equals laplacian_matrix and
+    ghost_block side by side (the same sums in the same order: equal bit for bit), and
+    join_ghost_columns builds the same matrix from the two blocks."""
+    stepper, state, hood = jittered
+    s = stepper.system
+    c = s.constants
+    args = (hood.offsets, hood.indices, hood.distances, c.re_laplacian, c.laplacian_coef)
+    indptr, cols, data, diag = ops.laplacian_rows(*args, s.n_fluid)
+    joined = sp.csr_matrix((data, cols, indptr), shape=(s.n_fluid, s.n_total)).toarray()
+    l_ptr, l_cols, l_data, l_diag = ops.laplacian_matrix(*args, s.n_fluid, s.n_total)
+    g_ptr, g_cols, g_data = ops.ghost_block(*args, s.n_fluid, s.n_fluid, s.n_ghost)
+    L = sp.csr_matrix((l_data, l_cols, l_ptr), shape=(s.n_fluid, s.n_fluid)).toarray()
+    G = sp.csr_matrix((g_data, g_cols, g_ptr), shape=(s.n_fluid, s.n_ghost)).toarray()
+    assert np.array_equal(joined, np.hstack([L, G]))
+    assert np.array_equal(data[diag], l_data[l_diag]) and np.any(G)
+    j_ptr, j_cols, j_data = ops.join_ghost_columns(
+        l_ptr, l_cols, l_data, g_ptr, g_cols, g_data, s.n_fluid
+    )
+    again = sp.csr_matrix((j_data, j_cols, j_ptr), shape=(s.n_fluid, s.n_total)).toarray()
+    assert np.array_equal(again, joined)
+
+
+def test_fused_bicgstab_matches_scipy_on_the_viscous_operator(jittered, rng):
+    """jacobi_bicgstab is scipy's BiCGSTAB with fused vector passes: on the implicit viscous
+    operator of the jittered N = 400 box, the same iteration count and the same solution
+    to rounding (measured max relative difference 2e-16 at N = 2500, 6e-16 at 40,000)."""
+    import scipy.sparse.linalg as spla
+
+    from mps.stepper import jacobi_bicgstab
+
+    stepper, state, hood = jittered
+    s = stepper.system
+    nf = s.n_fluid
+    L, diag = stepper._fluid_laplacian(hood)
+    alpha = 7.0 * 2e-5
+    sign = s.ghosts.sign_u
+
+    def product(x):
+        return L @ np.concatenate([x, sign * (hood.mirror @ x)])
+
+    rhs = rng.standard_normal(nf)
+    inv_diag = 1.0 / (1.0 - alpha * L.data[diag])
+    count = [0]
+    expected, info = spla.bicgstab(
+        spla.LinearOperator((nf, nf), matvec=lambda x: x - alpha * product(x)),
+        rhs,
+        x0=rhs,
+        rtol=1e-8,
+        atol=0.0,
+        M=spla.LinearOperator((nf, nf), matvec=lambda r: inv_diag * r),
+        callback=lambda _: count.__setitem__(0, count[0] + 1),
+    )
+    got, iterations, code = jacobi_bicgstab(product, alpha, rhs, rhs, inv_diag, 1e-8, 0.0, 1000)
+    assert (code, info) == (0, 0) and iterations == count[0] > 1
+    assert np.abs(got - expected).max() <= 1e-12 * np.abs(expected).max()
+    residual = rhs - (got - alpha * product(got))
+    assert np.linalg.norm(residual) < 1e-8 * np.linalg.norm(rhs)
