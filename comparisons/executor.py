@@ -215,6 +215,46 @@ def _check_workers(workers: int | None) -> int:
 
 Job = tuple[str, RunSpec, Path, SolverFunction]
 
+# MPS option sets whose Numba kernels a pool worker compiles (or loads from the cache)
+# before its first run, so that no run's recorded wall and CPU times include compilation.
+# Without it, in a fresh clone (cold cache) the first two hot_blob N = 2500 runs took
+# 18 s instead of ~7 s, and the variants study's per-step costs of the seed's method were
+# inflated by ~1.7x against every variant (make compare, 2026-12-15).
+WARM_UP_OPTIONS: tuple[dict[str, Any], ...] = (
+    {},
+    {"viscosity": "explicit", "diffusion": "explicit"},
+    {"gradient": "corrected", "shifting": "fickian"},
+    {"gradient": "lsmps", "laplacian": "lsmps"},
+    {"ppe_source": "hs"},
+    {"ppe_source": "hs-ecs"},
+    {"ppe_source": "mixed", "ppe_compressibility": 1.0},
+)
+WARM_UP_SOLVERS = ("mps", "projection")  # the solvers with Numba kernels of their own
+
+
+def warm_up_numba() -> float:
+    """Compile (or load from the cache) every Numba kernel of MPS and the projection solver
+    on tiny runs; return the seconds it took."""
+    import time
+
+    from mps.options import MPSOptions
+    from mps.run import run_mps
+    from mps.scene import load_scene
+    from reference.projection import run_projection
+
+    start = time.perf_counter()
+    scene = load_scene("hot_blob")
+    for changes in WARM_UP_OPTIONS:
+        run_mps(scene, MPSOptions(particles=100, max_steps=2, **changes), progress=False)
+    run_projection(scene.replace(end_time=1e-5, output_times=(0.0, 1e-5)), 16, progress=False)
+    return time.perf_counter() - start
+
+
+def _init_worker(lock: Any, slot_counter: Any, workers: int, warm_up: bool) -> None:
+    progress_bars.init_pool_worker(lock, slot_counter, workers)
+    if warm_up:
+        warm_up_numba()
+
 
 def _run_local(
     jobs: list[Job], workers: int, progress: bool
@@ -229,8 +269,13 @@ def _run_local(
         with ProcessPoolExecutor(
             max_workers=workers,
             mp_context=context,
-            initializer=progress_bars.init_pool_worker,
-            initargs=(lock, context.Value("i", 0), workers),
+            initializer=_init_worker,
+            initargs=(
+                lock,
+                context.Value("i", 0),
+                workers,
+                any(spec.solver in WARM_UP_SOLVERS for _, spec, _, _ in jobs),
+            ),
         ) as pool:
             futures = {
                 pool.submit(
