@@ -60,21 +60,14 @@ from mps.run import SimulationBlowup, prepare, run_mps
 from mps.scene import load_scene, loads_scene
 from tests.analytic_scenes import scene_text
 
+# The hydrostatic scene of the seed's method's rest test (its bound: 16.3 at N = 1600).
+from tests.verification.test_mps_flow import HYDROSTATIC
+
 CONDUCTION_END = 0.02
 CONDUCTION = scene_text(
     "conduction",
     f"time.end={CONDUCTION_END}",
     f"time.outputs=[0.0, {CONDUCTION_END}]",
-    "time.diagnostics_interval=1.0e-4",
-)
-# The hydrostatic scene of tests/verification/test_mps_flow.py (its bound for the seed's
-# method: 16.3 at N = 1600, lattice).
-HYDROSTATIC = scene_text(
-    "hydrostatic",
-    "physics.Ra=1.0e4",
-    "physics.Pr=7.0",
-    "time.end=0.005",
-    "time.outputs=[0.0, 0.005]",
     "time.diagnostics_interval=1.0e-4",
 )
 
