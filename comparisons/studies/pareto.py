@@ -282,8 +282,8 @@ def _markdown(
         f"variants at N = {', '.join(f'{n:,}' for n in variant_counts(quick))} (lattice; one "
         f"change each from the defaults: {names}), as wall time against the RMS error of T at "
         f"t = {ANSWER_TIME:g} against the grid-converged reference ({conv.METHOD} interpolation "
-        "for MPS). Wall times are of this loaded 2-core machine, two runs at a time, and "
-        "include Numba start-up for MPS.",
+        "for MPS). Wall times are of this loaded 2-core machine, two runs at a time; Numba "
+        "compilation is not in them (each pool worker compiles before its first run).",
         "",
     ]
     if len(PPE_SOURCES) == 1:

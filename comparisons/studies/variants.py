@@ -880,11 +880,11 @@ def _markdown(data: VariantsData, a_name: str, a_note: str, command: str, two_po
     lines += [
         "",
         "Per-step costs are means over the (a) and (b) runs: CPU (the stepper's phase process "
-        "times), stepping wall (the stepper's own wall time) and run wall (the whole run, "
-        "including process start-up and Numba's cache load, which the first run in each worker "
-        "pays). CPU vs seed is the geometric mean over every run (same arrangement and N) "
-        "completed by both; it is the cost figure to quote, as wall times on this shared "
-        "machine mostly measure the other jobs.",
+        "times), stepping wall (the stepper's own wall time) and run wall (the whole run from "
+        "set-up to the written file; Numba compilation is not in it: each pool worker compiles "
+        "before its first run). CPU vs seed is the geometric mean over every run (same "
+        "arrangement and N) completed by both; it is the cost figure to quote, as wall times "
+        "on this shared machine mostly measure the other jobs.",
         "",
         "Jittered-lattice errors (RMS of T against the converged reference) by N:",
         "",
