@@ -135,8 +135,9 @@ def test_pareto_answer_extrapolates_from_the_fitted_order_when_not_reached():
     assert entry["wall_time"] == pytest.approx(2.0 * 64**3, rel=1e-9)
 
 
-def test_pareto_answer_measured_when_reached():
-    rows = [
+def _mps_lattice_rows(*points: tuple[int, float, float]) -> list[dict]:
+    """Pareto rows of resolved MPS lattice runs at t = 0.005 from (N, RMS error, wall s)."""
+    return [
         {
             "solver": "mps",
             "variant": "",
@@ -149,8 +150,12 @@ def test_pareto_answer_measured_when_reached():
             "run": f"N={n}",
             "resolved": True,
         }
-        for n, e, w in ((625, 1e-1, 2.0), (2500, 1e-2, 15.0), (10000, 1e-3, 120.0))
+        for n, e, w in points
     ]
+
+
+def test_pareto_answer_measured_when_reached():
+    rows = _mps_lattice_rows((625, 1e-1, 2.0), (2500, 1e-2, 15.0), (10000, 1e-3, 120.0))
     target = {
         "solver": "fipy",
         "grid": 200,
@@ -311,21 +316,7 @@ def test_stress_run_labels_name_one_run_each(quick):
 
 
 def test_pareto_target_is_never_below_the_reference_error():
-    rows = [
-        {
-            "solver": "mps",
-            "variant": "",
-            "arrangement": "lattice",
-            "particles": n,
-            "rms_T": e,
-            "wall_time": w,
-            "l0": n**-0.5,
-            "time": 0.005,
-            "run": f"N={n}",
-            "resolved": True,
-        }
-        for n, e, w in ((625, 1e-1, 2.0), (2500, 1e-2, 15.0))
-    ]
+    rows = _mps_lattice_rows((625, 1e-1, 2.0), (2500, 1e-2, 15.0))
     target = {
         "solver": "fipy",
         "grid": 200,
