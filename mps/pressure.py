@@ -148,15 +148,29 @@ class _VCycle:
 
 
 class PressureSolver:
-    """-L q = b on the singular Neumann-like pressure matrix, projected onto zero mean."""
+    """The pressure equation A q = b by CG (or a direct solve).
+
+    singular (the default): A is the closed box's graph Laplacian (-L, constants in its
+    null space); b, every preconditioner output and the solution are projected onto zero
+    mean, which makes the system consistent and CG well defined.
+    singular = False: A is that Laplacian plus a positive diagonal (the quasi-compressible
+    mixed source), with one solution whose mean is not zero: nothing is projected, and
+    the AMG hierarchy is built on the weak-dropped Laplacian plus the same diagonal.
+    """
 
     def __init__(
-        self, method: str, tolerance: float, timer: Timer, weak_coupling: float = 0.0
+        self,
+        method: str,
+        tolerance: float,
+        timer: Timer,
+        weak_coupling: float = 0.0,
+        singular: bool = True,
     ) -> None:
         self.method = method
         self.weak_coupling = weak_coupling  # |a_ij| at or below this is left out of the AMG
         self.tolerance = tolerance
         self.timer = timer
+        self.singular = singular
         self._ml = None
         self._baseline: int | None = None
         self._last_iterations = 0
@@ -176,6 +190,9 @@ class PressureSolver:
         self._force_rebuild = bool(value)
         if value:
             self._history = []
+
+    def _project(self, v: np.ndarray) -> np.ndarray:
+        return _project(v) if self.singular else v
 
     def initial_guess(self, x0: np.ndarray) -> np.ndarray:
         """x0, or 2 q_n - q_(n-1) when x0 is this solver's last solution q_n.
@@ -206,6 +223,10 @@ class PressureSolver:
                     indptr, cols, data = ops.drop_weak_couplings(
                         A.indptr, A.indices, A.data, self.weak_coupling
                     )
+                    if not self.singular:
+                        # drop_weak_couplings rebuilds a graph Laplacian (rows sum to zero):
+                        # give it back A's diagonal excess, which it writes first in each row.
+                        data[indptr[:-1]] += np.asarray(A.sum(axis=1)).ravel()
                     sparse = sp.csr_matrix((data, cols, indptr), shape=A.shape)
                     self._ml = seeded_aggregation_solver(sparse, **AMG_OPTIONS)
                     coarsest = self._ml.levels[-1].A
@@ -217,27 +238,32 @@ class PressureSolver:
                 self.force_rebuild = False
             cycle = _VCycle(self._ml)  # assumes the smoothers configured above
             return spla.LinearOperator(
-                (n, n), matvec=lambda r: _project(cycle(r)), dtype=np.float64
+                (n, n), matvec=lambda r: self._project(cycle(r)), dtype=np.float64
             )
         # cg-ilu: a tiny diagonal shift makes the incomplete factors of the singular matrix exist.
         with self.timer.phase("ppe_setup"):
-            shift = 1e-10 * float(A.diagonal().mean())
+            shift = 1e-10 * float(A.diagonal().mean()) if self.singular else 0.0
             ilu = spla.spilu((A + shift * sp.identity(n, format="csr")).tocsc(), drop_tol=1e-4)
-        return spla.LinearOperator((n, n), matvec=lambda r: _project(ilu.solve(r)))
+        return spla.LinearOperator((n, n), matvec=lambda r: self._project(ilu.solve(r)))
 
     def solve(self, A: sp.csr_matrix, b: np.ndarray, x0: np.ndarray):
-        """(solution with zero mean, iterations, relative residual)."""
-        b = _project(b)
+        """(solution, iterations, relative residual); the solution has zero mean when
+        the matrix is singular."""
+        b = self._project(b)
         norm_b = float(np.linalg.norm(b))
         if norm_b == 0.0:
             return np.zeros_like(b), 0, 0.0
         if self.method == "direct":
             with self.timer.phase("ppe_solve"):
-                # Pinning q_0 = 0 keeps a consistent system exact (row 0 is minus the sum
-                # of the others); the zero-mean projection then picks the same representative.
-                q = np.zeros_like(b)
-                q[1:] = spla.spsolve(A[1:, 1:].tocsc(), b[1:])
-                q = _project(q)
+                if self.singular:
+                    # Pinning q_0 = 0 keeps a consistent system exact (row 0 is minus the
+                    # sum of the others); the zero-mean projection then picks the same
+                    # representative.
+                    q = np.zeros_like(b)
+                    q[1:] = spla.spsolve(A[1:, 1:].tocsc(), b[1:])
+                    q = _project(q)
+                else:
+                    q = spla.spsolve(A.tocsc(), b)
             iterations = 1
         else:
             M = self._preconditioner(A)
@@ -251,14 +277,14 @@ class PressureSolver:
                 q, info = spla.cg(
                     A,
                     b,
-                    x0=_project(guess),
+                    x0=self._project(guess),
                     rtol=self.tolerance,
                     atol=0.0,
                     M=M,
                     callback=tick,
                     maxiter=max(200, A.shape[0] // 10),
                 )
-                q = _project(q)
+                q = self._project(q)
             iterations = count[0]
             self._last_iterations = iterations
             self._history = [*self._history[-1:], q]

@@ -13,7 +13,7 @@ Step n -> n+1 with time step dt:
    MATCHED_POWER) for the velocity sources. Sources (option ppe_source, see
    PPE_RIGHT_HAND_SIDES): the seed's gamma (n* - n0)/(n0 dt^2) (gamma = ppe_relaxation,
    0.2 as in MPS-Basic), HS, HS + ECS, or the mixed source, whose quasi-compressible
-   diagonal makes the matrix non-singular (solved by ShiftedPressureSolver, no projection).
+   diagonal makes the matrix non-singular (PressureSolver with singular = False: no projection).
 4. u^{n+1} = u* - dt grad p (option gradient: the seed's minimum-pressure reference, or the
    corrected / LSMPS gradient of p_j - p_i), r^{n+1} = r* + dt (u^{n+1} - u*).
 5. temperature diffusion with L at r^n, implicit or explicit (option laplacian: standard or
@@ -37,7 +37,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from mps.arrangements import lattice_neighbourhood
 from mps.kernels import consistent as cons
@@ -47,11 +46,8 @@ from mps.kernels import shifting as shf
 from mps.options import MPSOptions
 from mps.particles import DIMENSION, ParticleSystem
 from mps.pressure import (
-    AMG_GROWTH,
-    AMG_SLACK,
     PRECONDITIONER_RADIUS,
     PressureSolver,
-    seeded_aggregation_solver,
 )
 from mps.scheme import Scheme
 from mps.timing import Timer
@@ -215,93 +211,6 @@ class Neighbourhood:
     lsmps_laplacian: np.ndarray | None = None  # per-pair LSMPS Laplacian coefficients at r^n
 
 
-class ShiftedPressureSolver:
-    """(A + s I) q = b for the quasi-compressible pressure matrix (s > 0: not singular).
-
-    PressureSolver projects the right-hand side, the preconditioner output and the solution
-    onto zero mean, which is right only for the singular graph Laplacian: with the
-    diagonal shift the system has one solution, whose mean is not zero. Same interface,
-    same solver options, no projection. The AMG hierarchy (cg-amg) is built on the matrix
-    without its weakest couplings plus the shift, and reused on PressureSolver's rule.
-    """
-
-    def __init__(
-        self, method: str, tolerance: float, timer: Timer, weak_coupling: float = 0.0
-    ) -> None:
-        self.method = method
-        self.tolerance = tolerance
-        self.timer = timer
-        self.weak_coupling = weak_coupling
-        self.force_rebuild = True
-        self.rebuilds = 0
-        self._ml = None
-        self._baseline: int | None = None
-        self._last_iterations = 0
-
-    def _preconditioner(self, A: sp.csr_matrix) -> spla.LinearOperator:
-        n = A.shape[0]
-        with self.timer.phase("ppe_setup"):
-            if self.method == "cg-ilu":
-                ilu = spla.spilu(A.tocsc(), drop_tol=1e-4)
-                return spla.LinearOperator((n, n), matvec=ilu.solve, dtype=np.float64)
-
-            stale = self._baseline is not None and self._last_iterations > max(
-                AMG_GROWTH * self._baseline, self._baseline + AMG_SLACK
-            )
-            if self._ml is None or self.force_rebuild or stale:
-                # The shift is the diagonal minus the (graph-Laplacian) row sum.
-                shift = np.asarray(A.sum(axis=1)).ravel()
-                indptr, cols, data = ops.drop_weak_couplings(
-                    A.indptr, A.indices, A.data, self.weak_coupling
-                )
-                sparse = sp.csr_matrix((data, cols, indptr), shape=A.shape) + sp.diags(shift)
-                self._ml = seeded_aggregation_solver(
-                    sparse.tocsr(),
-                    symmetry="hermitian",
-                    max_coarse=500,
-                    presmoother=("gauss_seidel", {"sweep": "forward"}),
-                    postsmoother=("gauss_seidel", {"sweep": "backward"}),
-                )
-                self.rebuilds += 1
-                self._baseline = None
-                self.force_rebuild = False
-            return self._ml.aspreconditioner(cycle="V")
-
-    def solve(self, A: sp.csr_matrix, b: np.ndarray, x0: np.ndarray):
-        """(solution, iterations, relative residual)."""
-        norm_b = float(np.linalg.norm(b))
-        if norm_b == 0.0:
-            return np.zeros_like(b), 0, 0.0
-        if self.method == "direct":
-            with self.timer.phase("ppe_solve"):
-                q = spla.spsolve(A.tocsc(), b)
-            iterations = 1
-        else:
-            M = self._preconditioner(A)
-            count = [0]
-
-            def tick(_):
-                count[0] += 1
-
-            with self.timer.phase("ppe_solve"):
-                q, info = spla.cg(
-                    A,
-                    b,
-                    x0=x0,
-                    rtol=self.tolerance,
-                    atol=0.0,
-                    M=M,
-                    callback=tick,
-                    maxiter=max(200, A.shape[0] // 10),
-                )
-            iterations = count[0]
-            self._last_iterations = iterations
-            if self._baseline is None:
-                self._baseline = iterations
-        residual = float(np.linalg.norm(b - A @ q)) / norm_b
-        return q, iterations, residual
-
-
 class Stepper:
     def __init__(self, system: ParticleSystem, scheme: Scheme, options: MPSOptions) -> None:
         self.system = system
@@ -324,18 +233,19 @@ class Stepper:
         weak = (
             abs(self.matrix_coef) * (self.matrix_radius / r_weak - 1.0) / r_weak**self.matrix_power
         )
-        self.pressure = PressureSolver(
-            options.linear_solver, options.tolerance, self.timer, max(weak, 0.0)
-        )
         # The quasi-compressible diagonal of the mixed source, alpha/l0^2 in q = dt^2 p units:
         # alpha = (l0/(c dt))^2 for an artificial sound speed c (Tanaka & Masunaga 2010 write
         # the term as (alpha rho / dt^2) p with a dimensional alpha).
         self.pressure_shift = 0.0
         if options.ppe_source == "mixed" and options.ppe_compressibility > 0.0:
             self.pressure_shift = options.ppe_compressibility / system.l0**2
-            self.pressure = ShiftedPressureSolver(
-                options.linear_solver, options.tolerance, self.timer, max(weak, 0.0)
-            )
+        self.pressure = PressureSolver(
+            options.linear_solver,
+            options.tolerance,
+            self.timer,
+            max(weak, 0.0),
+            singular=self.pressure_shift == 0.0,
+        )
         lo_x, lo_y, hi_x, hi_y = system.bounds()
         self.grid = nbr.CellGrid.covering(
             lo_x - system.l0,
@@ -671,7 +581,7 @@ class Stepper:
                 b = source(self, state, hood, x, y, dist, n_star, u_star, v_star, dt)
                 if self.pressure_shift > 0.0:
                     # In place on the diagonal, which pressure_system writes first in each row:
-                    # A + s I from scipy re-sorts the columns, and ShiftedPressureSolver's
+                    # A + s I from scipy re-sorts the columns, and the solver's
                     # drop_weak_couplings (diagonal first) then built the AMG on a wrong
                     # matrix (mixed with the matched matrix: 111 CG iterations per solve,
                     # some at maxiter, hot_blob N = 2500, 2026-12-14).
