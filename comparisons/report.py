@@ -134,7 +134,64 @@ def study_answers(sections: list[StudyResult]) -> str:
     lines += [
         line for line in by_name.get("variants", {}).get("answers", []) if line.startswith("- ")
     ]
+    at_particles = at_particles_orders_line(conv, by_name.get("variants", {}))
+    if at_particles:
+        lines.append(at_particles)
     return "\n".join(lines) + ("\n" if lines else "")
+
+
+def _fmt_order(slope: float, stderr: float) -> str:
+    return f"{slope:.2f}" + ("" if not math.isfinite(stderr) else f" +- {stderr:.2f}")
+
+
+def at_particles_orders_line(conv_numbers: dict[str, Any], variants: dict[str, Any]) -> str:
+    """One answer line: the observed orders on the at-particles error (the converged reference
+    sampled at the fluid particles), the seed's method against the variant with the highest,
+    from the variants study's summary (last error time) and the convergence study's fits."""
+    from comparisons.studies.convergence import FLOOR_MARGIN
+    from comparisons.studies.variants import DEFAULT_NAME
+
+    parts = []
+    summary = variants.get("summary") or []
+    # The per-time at-particles orders: "order_at_particles_t<t>" (the stderr, counts and
+    # left-out keys have other prefixes).
+    keys = [k for k in (summary[0] if summary else {}) if k.startswith("order_at_particles_t")]
+    if keys:
+        key = max(keys, key=lambda k: float(k.removeprefix("order_at_particles_t")))
+        t = key.removeprefix("order_at_particles_t")
+
+        def described(row: dict[str, Any]) -> str:
+            slope = row[key]
+            if not math.isfinite(slope):
+                left = row.get(f"order_at_particles_left_out_t{t}", "")
+                return "not measured (fewer than two jitter counts above the floor" + (
+                    f"; left out: N = {left.replace(' ', ', ')})" if left else ")"
+                )
+            counts = row.get(f"order_at_particles_counts_t{t}", "").replace(" ", ", ")
+            se = row.get(f"order_at_particles_stderr_t{t}", math.nan)
+            return f"{_fmt_order(slope, se)} (N = {counts})"
+
+        seed = next((r for r in summary if r["variant"] == DEFAULT_NAME), None)
+        others = [r for r in summary if r is not seed and math.isfinite(r[key])]
+        text = f"variants study, jittered lattice, t = {t}: "
+        text += f"the seed's method {described(seed)}" if seed else "the seed's method not run"
+        if others:
+            best = max(others, key=lambda r: r[key])
+            text += f"; highest: {best['variant']} {described(best)}"
+        parts.append(text)
+    conv_orders = conv_numbers.get("orders_at_particles") or {}
+    if conv_orders:
+        parts.append(
+            "convergence study (default options): "
+            + "; ".join(f"{name}: {_fmt_order(s, se)}" for name, (s, se) in conv_orders.items())
+        )
+    if not parts:
+        return ""
+    return (
+        "- **Observed order at the particles** (RMS over the fluid particles of T_particle - "
+        f"T_ref(x_p, y_p), the converged reference sampled at the particles, points within "
+        f"{FLOOR_MARGIN:g}x its own floor left out): " + "; ".join(parts) + "."
+    )
 
 
 def _reference_spread(pairs: list[dict[str, Any]], t: float) -> str:

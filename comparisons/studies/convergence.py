@@ -13,6 +13,17 @@ cell centres: its floor (own error on the analytic hot_blob field) is 1.5 to
 7 times lower than that of "shepard-mps" at N = 2,500 to 40,000, so more of
 the MPS error is resolved; the shepard-mps value is in the table as well.
 Points within FLOOR_MARGIN of the floor are left out of the fit.
+
+Every MPS run is also measured the opposite way, "at-particles"
+(`comparisons.metrics.error_at_particles`): the converged reference sampled at the fluid
+particles (bicubic spline, walls by mirrored ghost cells), RMS over the particles of
+T_particle - T_ref(x_p, y_p). Nothing is interpolated from the scattered particles, so its
+floor (the reference's level difference at the particles and the spline's own error on the
+reference's cells) does not grow as N falls: against the 200-cell reference it was 5e-5 to
+8e-5 at N = 625 and 2,500, where the "linear" floor is 3.2e-2 and 9.2e-3 (stored hot_blob
+runs, 2026-12-15; against the quick 50-cell reference it is about 2.3e-3, the spline's
+error on 50 cells). It gets its own order fit, with the same FLOOR_MARGIN rule against its
+own floor. The "linear" columns stay (the seed's comparison is on grids).
 Errors of grid runs: the run's T, brought to the reference's cells by the
 same cubic restriction the reference uses for its own levels when the run is
 finer, then `comparisons.metrics.field_mismatch`.
@@ -51,6 +62,7 @@ FULL_LEVELS = (200, 400, 800)
 # by the measurement (the floor is the interpolator's own error), so it is left out of a fit.
 FLOOR_MARGIN = 2.0
 ERROR_TIMES = FIGURE_TIMES  # (0.0025, 0.005)
+AT_PARTICLES = metrics.AT_PARTICLES  # "at-particles": the reference sampled at the particles
 
 
 class StudyError(ValueError):
@@ -185,10 +197,22 @@ def particle_errors(run: xr.Dataset, reference: xr.Dataset, method: str = METHOD
     return metrics.mismatch_over_time(run, reference, method, times=ERROR_TIMES)
 
 
+def at_particle_errors(run: xr.Dataset, reference: xr.Dataset) -> xr.Dataset:
+    """error_at_particles at the error times: the reference sampled at the fluid particles."""
+    return metrics.error_at_particles(run, reference, ERROR_TIMES)
+
+
+def resolved_at_particles(rms: float, floor: float) -> bool:
+    """The FLOOR_MARGIN rule against the at-particles floor (which already holds the
+    reference's own uncertainty at the particles, so no second test against it is needed)."""
+    return bool(math.isfinite(rms) and rms > FLOOR_MARGIN * floor)
+
+
 def error_rows(
     runs: list[StudyRun], datasets: dict[str, xr.Dataset], reference: xr.Dataset
 ) -> list[dict[str, Any]]:
-    """One row per run and error time: error (METHOD), floor, other-method error, wall time."""
+    """One row per run and error time: error (METHOD), floor, other-method error, the
+    at-particles error and its floor (MPS; NaN for grid runs), wall time."""
     rows = []
     reference_error = {
         float(t): float(e)
@@ -202,6 +226,7 @@ def error_rows(
         if r.solver == "mps":
             main = particle_errors(ds, reference, METHOD)
             other = particle_errors(ds, reference, OTHER_METHOD)
+            at = at_particle_errors(ds, reference)
             floor = float(main.attrs["interpolation_floor_rms"])
             for t in ERROR_TIMES:
                 rows.append(
@@ -215,6 +240,7 @@ def error_rows(
                         ds,
                         reference_error,
                         other=float(other["rms_T"].sel(time=t)),
+                        at_particles=at.sel(time=t),
                     )
                 )
         else:
@@ -234,8 +260,14 @@ def _row(
     ds: xr.Dataset,
     reference_error: dict[float, float],
     other: float = math.nan,
+    at_particles: xr.Dataset | None = None,
 ) -> dict[str, Any]:
     ref_err = min(reference_error.items(), key=lambda kv: abs(kv[0] - t))[1]
+    at_rms = at_max = at_floor = math.nan
+    if at_particles is not None:
+        at_rms = float(at_particles["rms_T"])
+        at_max = float(at_particles["max_T"])
+        at_floor = float(at_particles["at_particles_floor_rms"])
     return {
         "run": r.label,
         "solver": r.solver,
@@ -251,6 +283,10 @@ def _row(
         "interpolation_floor_rms": floor,
         "resolved": bool(rms > FLOOR_MARGIN * floor and rms > FLOOR_MARGIN * ref_err),
         "reference_error_rms": ref_err,
+        "rms_T_at_particles": at_rms,
+        "max_T_at_particles": at_max,
+        "at_particles_floor_rms": at_floor,
+        "resolved_at_particles": resolved_at_particles(at_rms, at_floor),
         "wall_time": wall,
         "steps": int(ds.attrs.get("steps", 0) or 0),
         "wall_time_solve": float(ds.attrs.get("wall_time_solve", math.nan)),
@@ -307,7 +343,13 @@ def fit_order(x: Any, error: Any) -> OrderFit:
 
 
 def orders(rows: list[dict[str, Any]]) -> dict[tuple[str, float], dict[str, Any]]:
-    """Observed order per MPS arrangement (default options) and per grid solver, per time."""
+    """Observed order per MPS arrangement (default options) and per grid solver, per time.
+
+    Each entry: "l0" (and "N" for MPS) fitted on the METHOD error of the resolved points,
+    "used" / "left_out" (run labels); for MPS also "l0_at_particles", "N_at_particles",
+    "used_at_particles", "left_out_at_particles" on the at-particles error, whose points
+    are judged against its own floor (row "resolved_at_particles").
+    """
     out: dict[tuple[str, float], dict[str, Any]] = {}
     groups: dict[tuple[str, float], list[dict[str, Any]]] = {}
     for row in rows:
@@ -326,6 +368,16 @@ def orders(rows: list[dict[str, Any]]) -> dict[tuple[str, float], dict[str, Any]
             entry["l0"] = fit_order([g["l0"] for g in used], [g["rms_T"] for g in used])
             if group[0]["solver"] == "mps":
                 entry["N"] = fit_order([g["particles"] for g in used], [g["rms_T"] for g in used])
+        if group[0]["solver"] == "mps":
+            used_at = [g for g in group if g.get("resolved_at_particles", False)]
+            entry["used_at_particles"] = [g["run"] for g in used_at]
+            entry["left_out_at_particles"] = [
+                g["run"] for g in group if not g.get("resolved_at_particles", False)
+            ]
+            if len({g["l0"] for g in used_at}) >= 2:
+                errors = [g["rms_T_at_particles"] for g in used_at]
+                entry["l0_at_particles"] = fit_order([g["l0"] for g in used_at], errors)
+                entry["N_at_particles"] = fit_order([g["particles"] for g in used_at], errors)
         out[key] = entry
     return out
 
@@ -349,6 +401,42 @@ def _series(rows: list[dict[str, Any]], t: float) -> dict[str, list[dict[str, An
     return out
 
 
+def _plot_at_particles(
+    ax: Any, group: list[dict[str, Any]], x: str, colour: str, name: str
+) -> None:
+    """The at-particles error of one MPS series, dashed in the series' colour."""
+    points = [g for g in group if math.isfinite(g.get("rms_T_at_particles", math.nan))]
+    if points:
+        ax.plot(
+            [g[x] for g in points],
+            [g["rms_T_at_particles"] for g in points],
+            "--x",
+            color=colour,
+            ms=5,
+            label=f"{name} ({AT_PARTICLES})",
+        )
+
+
+def _plot_at_particles_floor(ax: Any, series: dict[str, list[dict[str, Any]]], x: str) -> None:
+    """The at-particles floor: per abscissa the largest over the MPS runs (it depends a
+    little on where the particles are)."""
+    floors: dict[float, float] = {}
+    for name, group in series.items():
+        for g in group:
+            f = g.get("at_particles_floor_rms", math.nan)
+            if name.startswith("MPS") and math.isfinite(f):
+                floors[g[x]] = max(f, floors.get(g[x], 0.0))
+    if floors:
+        xs = sorted(floors)
+        ax.plot(
+            xs,
+            [floors[v] for v in xs],
+            "k--",  # dashed like the at-particles errors; the linear floor is dotted
+            lw=0.8,
+            label=f"{AT_PARTICLES} floor",
+        )
+
+
 def figure_error_vs_n(rows: list[dict[str, Any]], out: Path, command: str) -> Path:
     import matplotlib.pyplot as plt
 
@@ -360,20 +448,28 @@ def figure_error_vs_n(rows: list[dict[str, Any]], out: Path, command: str) -> Pa
             if not name.startswith("MPS"):
                 continue
             n = [g["particles"] for g in group]
-            ax.plot(n, [g["rms_T"] for g in group], marker="o", label=name)
+            (line,) = ax.plot(
+                n, [g["rms_T"] for g in group], marker="o", label=f"{name} ({METHOD})"
+            )
+            _plot_at_particles(ax, group, "particles", line.get_color(), name)
             floor_pts.update({g["particles"]: g["interpolation_floor_rms"] for g in group})
         if floor_pts:
             ns = sorted(floor_pts)
             ax.plot(
                 ns, [floor_pts[n] for n in ns], "k:", lw=1, label=f"interpolation floor ({METHOD})"
             )
+        _plot_at_particles_floor(ax, series, "particles")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("fluid particles N")
         ax.set_ylabel("RMS error of T vs converged reference (nondimensional)")
         ax.set_title(f"t = {t:g}", fontsize=9)
         ax.legend(fontsize=7)
-    fig.suptitle(f"MPS error against particle count. Regenerate: {command}", fontsize=8)
+    fig.suptitle(
+        f"MPS error against particle count; solid: {METHOD} onto the reference's cells, dashed: "
+        f"{AT_PARTICLES} (reference sampled at the particles). Regenerate: {command}",
+        fontsize=8,
+    )
     fig.savefig(out, dpi=130)
     plt.close(fig)
     return out
@@ -390,15 +486,19 @@ def figure_error_vs_spacing(
         floor_pts: dict[float, float] = {}
         for name, group in series.items():
             h = [g["l0"] for g in group]
-            style = "-o" if name.startswith("MPS") else "--s"
-            ax.plot(h, [g["rms_T"] for g in group], style, ms=4, label=name)
-            if name.startswith("MPS"):
+            mps = name.startswith("MPS")
+            style = "-o" if mps else "-s"
+            label = f"{name} ({METHOD})" if mps else name
+            (line,) = ax.plot(h, [g["rms_T"] for g in group], style, ms=4, label=label)
+            if mps:
+                _plot_at_particles(ax, group, "l0", line.get_color(), name)
                 floor_pts.update({g["l0"]: g["interpolation_floor_rms"] for g in group})
         if floor_pts:
             hs = sorted(floor_pts)
             ax.plot(
                 hs, [floor_pts[h] for h in hs], "k:", lw=1, label=f"interpolation floor ({METHOD})"
             )
+        _plot_at_particles_floor(ax, series, "l0")
         ref = min(reference_error.items(), key=lambda kv: abs(kv[0] - t))[1]
         if ref > 0.0:
             ax.axhline(ref, color="0.6", lw=1, ls="-.", label="converged reference's own error")
@@ -410,7 +510,9 @@ def figure_error_vs_spacing(
         ax.set_title(f"t = {t:g}", fontsize=9)
         ax.legend(fontsize=7)
     fig.suptitle(
-        f"Error against spacing, MPS and grid references. Regenerate: {command}", fontsize=8
+        f"Error against spacing, MPS and grid references; MPS solid: {METHOD}, dashed: "
+        f"{AT_PARTICLES}. Regenerate: {command}",
+        fontsize=8,
     )
     fig.savefig(out, dpi=130)
     plt.close(fig)
@@ -510,6 +612,11 @@ def run_study(
             for k, v in data.orders.items()
             if "l0" in v
         },
+        "orders_at_particles": {
+            f"{k[0]} t={k[1]:g}": (v["l0_at_particles"].slope, v["l0_at_particles"].stderr)
+            for k, v in data.orders.items()
+            if "l0_at_particles" in v
+        },
         "failed": {k: str(v) for k, v in data.failed.items()},
         "total_wall_time": sum(r["wall_time"] for r in data.rows if r["time"] == ERROR_TIMES[0]),
     }
@@ -525,9 +632,11 @@ def timing_note(started: float, run_seconds: float) -> str:
 
 
 def order_rows(fits: dict[tuple[str, float], dict[str, Any]]) -> list[dict[str, Any]]:
+    """convergence_orders.csv: the METHOD fit and (MPS) the at-particles fit per series, time."""
     rows = []
     for (name, t), entry in sorted(fits.items()):
         fit = entry.get("l0")
+        at = entry.get("l0_at_particles")
         rows.append(
             {
                 "series": name,
@@ -537,6 +646,13 @@ def order_rows(fits: dict[tuple[str, float], dict[str, Any]]) -> list[dict[str, 
                 "slope_in_N": entry["N"].slope if "N" in entry else math.nan,
                 "points": fit.points if fit else 0,
                 "left_out": "; ".join(entry["left_out"]),
+                "order_in_l0_at_particles": at.slope if at else math.nan,
+                "order_stderr_at_particles": at.stderr if at else math.nan,
+                "slope_in_N_at_particles": (
+                    entry["N_at_particles"].slope if "N_at_particles" in entry else math.nan
+                ),
+                "points_at_particles": at.points if at else 0,
+                "left_out_at_particles": "; ".join(entry.get("left_out_at_particles", [])),
             }
         )
     return rows
@@ -576,7 +692,13 @@ def _markdown(data: ConvergenceData, command: str) -> str:
         + f"). Particle values are interpolated ({METHOD}) onto the reference's cells; the "
         f"interpolation floor is that method's own error on the initial field at each N. "
         f"Points within {FLOOR_MARGIN:g}x the floor or the reference's own error are not "
-        "resolved and are left out of the fits.",
+        "resolved and are left out of the fits. "
+        f"The {AT_PARTICLES} error samples the reference at the fluid particles instead (bicubic "
+        "spline, walls by mirrored ghost cells) and takes the RMS over the particles of "
+        "T_particle - T_ref(x_p, y_p); its floor is the reference's level difference "
+        f"({p.converged_levels[2]} - {p.converged_levels[1]}) sampled at the particles and the "
+        "spline's own error on the analytic initial T, and its fit leaves out the points within "
+        f"{FLOOR_MARGIN:g}x that floor.",
         "",
     ]
     if data.relaxed_missing:
@@ -597,29 +719,45 @@ def _markdown(data: ConvergenceData, command: str) -> str:
     lines += [
         "Observed order p (error ~ l0^p, least squares on log-log, ± standard error of the slope):",
         "",
-        "| series | t | order in l0 | slope in N | points | left out |",
-        "|---|---|---|---|---|---|",
+        f"| series | t | order in l0 ({METHOD}) | slope in N | points | left out | "
+        f"order in l0 ({AT_PARTICLES}) | points | left out |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for (name, t), entry in sorted(data.orders.items()):
         slope_n = f"{entry['N'].slope:.2f}" if "N" in entry else "-"
         fit = entry.get("l0")
+        at_cells = "- | - | -"
+        if "used_at_particles" in entry:  # MPS series
+            at = entry.get("l0_at_particles")
+            at_cells = (
+                f"{_fmt_fit(at)} | {at.points if at else 0} | {len(entry['left_out_at_particles'])}"
+            )
         lines.append(
             f"| {name} | {t:g} | {_fmt_fit(fit)} | {slope_n} | {fit.points if fit else 0} | "
-            f"{len(entry['left_out'])} |"
+            f"{len(entry['left_out'])} | {at_cells} |"
         )
     lines += [
         "",
-        f"Errors (RMS of T; {METHOD} and {OTHER_METHOD} interpolation for MPS) and wall times:",
+        f"Errors (RMS of T; {METHOD} and {OTHER_METHOD} interpolation and {AT_PARTICLES} for "
+        "MPS) and wall times:",
         "",
-        f"| run | t | RMS error ({METHOD}) | RMS ({OTHER_METHOD}) | floor | resolved | wall s |",
-        "|---|---|---|---|---|---|---|",
+        f"| run | t | RMS error ({METHOD}) | RMS ({OTHER_METHOD}) | floor | resolved | "
+        f"RMS ({AT_PARTICLES}) | its floor | resolved | wall s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in data.rows:
-        other = f"{r[f'rms_T_{OTHER_METHOD}']:.2e}" if r["solver"] == "mps" else "-"
-        floor = f"{r['interpolation_floor_rms']:.1e}" if r["solver"] == "mps" else "-"
+        mps = r["solver"] == "mps"
+        other = f"{r[f'rms_T_{OTHER_METHOD}']:.2e}" if mps else "-"
+        floor = f"{r['interpolation_floor_rms']:.1e}" if mps else "-"
+        at = (
+            f"{r['rms_T_at_particles']:.2e} | {r['at_particles_floor_rms']:.1e} | "
+            f"{'yes' if r['resolved_at_particles'] else 'no'}"
+            if mps
+            else "- | - | -"
+        )
         lines.append(
             f"| {r['run']} | {r['time']:g} | {r['rms_T']:.2e} | {other} | {floor} | "
-            f"{'yes' if r['resolved'] else 'no'} | {r['wall_time']:.1f} |"
+            f"{'yes' if r['resolved'] else 'no'} | {at} | {r['wall_time']:.1f} |"
         )
     lines += [""]
     if data.failed:

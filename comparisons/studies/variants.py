@@ -9,9 +9,11 @@ single-variant results (`pick_combination`), hot_blob runs from
 
 and the study measures, per variant: the RMS error of T against the grid-converged
 reference at the error times (the convergence study's errors, its "linear" interpolation
-onto the reference's cells and its floor rule), the RMS difference of T between (a) and
-(b) (both interpolated the same way onto the same cells), the observed order in l0 from
-the jitter counts, the cost per step (wall and CPU seconds, PPE iterations) and the
+onto the reference's cells and its floor rule), the at-particles error (the reference
+sampled at the fluid particles, `comparisons.metrics.error_at_particles`, judged against
+its own, much lower floor), the RMS difference of T between (a) and (b) (both interpolated
+the same way onto the same cells), the observed order in l0 from the jitter counts on both
+errors, the cost per step (wall and CPU seconds, PPE iterations) and the
 outcome (completed, or stopped with its reason). Variants the options module does not
 accept yet are listed with its error text and not run.
 """
@@ -39,6 +41,8 @@ from mps.scene import Scene
 
 DEFAULT_NAME = "seed default"
 PAIR_PARTICLES = 2500
+# N = 10000 is left out of the quick set: a hot_blob run there takes ~50 s per variant and
+# there are ~10 variants, far more than the quick set's budget.
 QUICK_JITTER_COUNTS = (625, 2500)
 FULL_JITTER_COUNTS = (625, 2500, 10000)
 ROLES = ("a", "b", "jitter")
@@ -173,9 +177,11 @@ def variant_runs(p: VariantsPlan, scene: Scene, variants: list[MethodVariant]) -
 def cost_of(ds: xr.Dataset) -> dict[str, Any]:
     """Cost per step of a finished MPS run: wall (whole run and per phase), CPU, PPE iterations.
 
-    The whole-run wall time (run_wall_time) includes process start-up and Numba's cache
-    load; the stepping wall time is the stepper's own (wall_time_total); the CPU time is the
-    sum of the stepper's per-phase process times (mps.timing), NaN if not recorded.
+    The whole-run wall time (run_wall_time) is the solver call, from set-up to the returned
+    result; since the executor's warm-up (comparisons/executor.py WARM_UP_OPTIONS: each pool
+    worker compiles or loads every Numba kernel before its first run) no run's times include
+    compilation. The stepping wall time is the stepper's own (wall_time_total); the CPU time
+    is the sum of the stepper's per-phase process times (mps.timing), NaN if not recorded.
     """
     a = ds.attrs
     steps = int(a.get("steps", 0) or 0)
@@ -228,7 +234,8 @@ def run_rows(
     reference: xr.Dataset,
     times: tuple[float, ...],
 ) -> list[dict[str, Any]]:
-    """One row per run and error time: error, floor, resolved, outcome and cost."""
+    """One row per run and error time: error, floor, resolved (conv.METHOD and at-particles),
+    outcome and cost."""
     reference_error = dict(
         zip(map(float, reference["time"].values), map(float, reference["T_error_rms"].values))
     )
@@ -251,16 +258,28 @@ def run_rows(
             base.update(failure_of(record), record=str(path))
             for t in times:
                 rows.append(
-                    {**base, "time": t, "rms_T": math.nan, "floor": math.nan, "resolved": False}
+                    {
+                        **base,
+                        "time": t,
+                        "rms_T": math.nan,
+                        "floor": math.nan,
+                        "resolved": False,
+                        "rms_T_at_particles": math.nan,
+                        "at_particles_floor": math.nan,
+                        "resolved_at_particles": False,
+                    }
                 )
             continue
         base.update(cost_of(ds), outcome="completed", completed=True, record="")
         mm = metrics.mismatch_over_time(ds, reference, conv.METHOD, times=list(times))
+        at = metrics.error_at_particles(ds, reference, list(times))
         floor = float(mm.attrs["interpolation_floor_rms"])
         for t in times:
             rms = float(mm["rms_T"].sel(time=t))
             ref_err = min(reference_error.items(), key=lambda kv: abs(kv[0] - t))[1]
             resolved = rms > conv.FLOOR_MARGIN * floor and rms > conv.FLOOR_MARGIN * ref_err
+            at_rms = float(at["rms_T"].sel(time=t))
+            at_floor = float(at["at_particles_floor_rms"].sel(time=t))
             rows.append(
                 {
                     **base,
@@ -269,6 +288,9 @@ def run_rows(
                     "floor": floor,
                     "reference_error_rms": ref_err,
                     "resolved": bool(resolved),
+                    "rms_T_at_particles": at_rms,
+                    "at_particles_floor": at_floor,
+                    "resolved_at_particles": conv.resolved_at_particles(at_rms, at_floor),
                 }
             )
     return rows
@@ -304,10 +326,22 @@ def pair_differences(
 # --------------------------------------------------------------------------- per variant
 
 
+# The two errors an order is fitted on: (error key, resolved key, suffix of the entry's keys).
+ORDER_MEASURES = (
+    ("rms_T", "resolved", ""),
+    ("rms_T_at_particles", "resolved_at_particles", "_at_particles"),
+)
+
+
 def variant_orders(
     rows: list[dict[str, Any]], times: tuple[float, ...]
 ) -> dict[tuple[str, float], dict[str, Any]]:
-    """Observed order in l0 per variant and time from its resolved jitter runs."""
+    """Observed order in l0 per variant and time from its resolved jitter runs.
+
+    Entry keys: "fit", "used", "left_out" on the conv.METHOD error, and "fit_at_particles",
+    "used_at_particles", "left_out_at_particles" on the at-particles error (each against
+    its own floor). "used" lists the particle counts above the floor, "left_out" the others.
+    """
     out: dict[tuple[str, float], dict[str, Any]] = {}
     for t in times:
         groups: dict[str, list[dict[str, Any]]] = {}
@@ -315,14 +349,18 @@ def variant_orders(
             if r["role"] == "jitter" and abs(r["time"] - t) < 1e-12:
                 groups.setdefault(r["variant"], []).append(r)
         for name, group in groups.items():
-            used = [g for g in group if g["resolved"]]
-            entry: dict[str, Any] = {
-                "used": [g["particles"] for g in used],
-                "left_out": [g["particles"] for g in group if not g["resolved"]],
-                "fit": None,
-            }
-            if len({g["l0"] for g in used}) >= 2:
-                entry["fit"] = conv.fit_order([g["l0"] for g in used], [g["rms_T"] for g in used])
+            entry: dict[str, Any] = {}
+            for error, resolved, suffix in ORDER_MEASURES:
+                used = [g for g in group if g.get(resolved, False)]
+                entry[f"used{suffix}"] = [g["particles"] for g in used]
+                entry[f"left_out{suffix}"] = [
+                    g["particles"] for g in group if not g.get(resolved, False)
+                ]
+                entry[f"fit{suffix}"] = None
+                if len({g["l0"] for g in used}) >= 2:
+                    entry[f"fit{suffix}"] = conv.fit_order(
+                        [g["l0"] for g in used], [g[error] for g in used]
+                    )
             out[(name, t)] = entry
     return out
 
@@ -359,12 +397,28 @@ def summary_rows(
                 row[f"error_{role}_t{t:g}"] = at[t]["rms_T"] if t in at else math.nan
         for t in times:
             row[f"difference_ab_t{t:g}"] = differences.get(v.name, {}).get(t, math.nan)
-            fit = orders.get((v.name, t), {}).get("fit")
+            entry = orders.get((v.name, t), {})
+            fit = entry.get("fit")
             row[f"order_t{t:g}"] = fit.slope if fit else math.nan
             row[f"order_stderr_t{t:g}"] = fit.stderr if fit else math.nan
             row[f"order_points_t{t:g}"] = fit.points if fit else 0
+            at = entry.get("fit_at_particles")
+            row[f"order_at_particles_t{t:g}"] = at.slope if at else math.nan
+            row[f"order_at_particles_stderr_t{t:g}"] = at.stderr if at else math.nan
+            # Which jitter counts are above the at-particles floor (used in its fit).
+            row[f"order_at_particles_counts_t{t:g}"] = " ".join(
+                str(n) for n in sorted(entry.get("used_at_particles", []))
+            )
+            row[f"order_at_particles_left_out_t{t:g}"] = " ".join(
+                str(n) for n in sorted(entry.get("left_out_at_particles", []))
+            )
         pair_floor = [r["floor"] for r in mine if r["role"] in ("a", "b") and r["completed"]]
         row["floor"] = pair_floor[0] if pair_floor else math.nan
+        at_floors = [r.get("at_particles_floor", math.nan) for r in mine if r["completed"]]
+        at_floors = [f for f in at_floors if math.isfinite(f)]
+        # The largest at-particles floor of the variant's runs (it varies a little with N
+        # and with where the particles are).
+        row["at_particles_floor_max"] = max(at_floors) if at_floors else math.nan
         ratios: dict[str, list[float]] = {"cpu_per_step": [], "wall_per_step": []}
         mine_first = [r for r in first if r["variant"] == v.name]
         for r in mine_first:
@@ -500,40 +554,12 @@ def answer_lines(
                     f"({top[err[role]]:.2e} at t = {t_last:g}; seed {seed[err[role]]:.2e}, "
                     f"{seed[err[role]] / top[err[role]]:.2f}x)."
                 )
-    fits = [
-        (name, entry["fit"])
-        for (name, t), entry in orders.items()
-        if t == t_last and entry["fit"] is not None
-    ]
-    if fits:
-        name, fit = max(fits, key=lambda nf: nf[1].slope)
-        seed_fit = orders.get((DEFAULT_NAME, t_last), {}).get("fit")
-        counts = ", ".join(f"{n:,}" for n in orders[(name, t_last)]["used"])
-        kind = "two-point fit (quick set)" if two_point and fit.points == 2 else "least squares"
-        se = "" if math.isnan(fit.stderr) else f" ± {fit.stderr:.2f}"
-        seed_text = (
-            f"; the seed's method: {seed_fit.slope:.2f}"
-            if seed_fit is not None
-            else "; the seed's method has fewer than two resolved jitter counts"
-        )
-        lines.append(
-            f"- **Which variant raises the observed order?** Highest: {name}, "
-            f"{fit.slope:.2f}{se} in l0 at t = {t_last:g} (jittered lattice, N = {counts}, "
-            f"{kind}){seed_text}."
-        )
-    else:
-        left = sorted({n for (_, t), e in orders.items() if t == t_last for n in e["left_out"]})
-        left_text = (
-            f"; left out as unresolved or stopped: N = {', '.join(f'{n:,}' for n in left)}"
-            if left
-            else ""
-        )
-        lines.append(
-            "- **Which variant raises the observed order?** No variant has two resolved jitter "
-            f"counts at t = {t_last:g} (errors within {conv.FLOOR_MARGIN:g}x the interpolation "
-            f"floor or the reference's own error are left out{left_text}), so no order is "
-            "measured."
-        )
+    lines.append(
+        "- **Which variant raises the observed order?** "
+        + _order_answer(orders, t_last, two_point, "")
+        + " "
+        + _order_answer(orders, t_last, two_point, "_at_particles")
+    )
     ratios = [
         r
         for r in summary
@@ -552,6 +578,64 @@ def answer_lines(
         + (" (the others are listed below)." if done < runs else ".")
     )
     return lines
+
+
+def _counts(ns: list[int]) -> str:
+    return ", ".join(f"{n:,}" for n in sorted(ns))
+
+
+def _order_answer(
+    orders: dict[tuple[str, float], dict[str, Any]], t: float, two_point: bool, suffix: str
+) -> str:
+    """One sentence on the observed orders at time t on one error (suffix "" for conv.METHOD,
+    "_at_particles" for the at-particles error): the highest, the seed's, and which variants
+    beat the seed's, with the jitter counts above the floor."""
+    what = (
+        f"On the {conv.METHOD} error onto the reference's cells"
+        if not suffix
+        else f"On the {conv.AT_PARTICLES} error (the reference sampled at the fluid particles, "
+        "against its own floor)"
+    )
+    fit_key, used_key, left_key = f"fit{suffix}", f"used{suffix}", f"left_out{suffix}"
+    at_t = {name: e for (name, tt), e in orders.items() if tt == t}
+    fits = [(name, e[fit_key]) for name, e in at_t.items() if e.get(fit_key) is not None]
+    floor = "floor" if suffix else "interpolation floor or the reference's own error"
+    if not fits:
+        left = sorted({n for e in at_t.values() for n in e.get(left_key, [])})
+        left_text = f"; left out as unresolved or stopped: N = {_counts(left)}" if left else ""
+        return (
+            f"{what}: no variant has two resolved jitter counts at t = {t:g} (errors within "
+            f"{conv.FLOOR_MARGIN:g}x the {floor} are left out{left_text}), so no order is "
+            "measured."
+        )
+    name, fit = max(fits, key=lambda nf: nf[1].slope)
+    kind = "least squares"
+    if fit.points == 2:  # e.g. the quick set's two counts, or a count left out at the floor
+        kind = "two-point fit" + (" (quick set)" if two_point else "")
+    se = "" if math.isnan(fit.stderr) else f" ± {fit.stderr:.2f}"
+    seed_entry = at_t.get(DEFAULT_NAME, {})
+    seed_fit = seed_entry.get(fit_key)
+    text = (
+        f"{what}: highest {name}, {fit.slope:.2f}{se} in l0 at t = {t:g} (jittered lattice, "
+        f"N = {_counts(at_t[name][used_key])} above {conv.FLOOR_MARGIN:g}x the {floor}, {kind})"
+    )
+    if seed_fit is None:
+        left = seed_entry.get(left_key, [])
+        return text + (
+            "; the seed's method has fewer than two resolved jitter counts"
+            + (f" (left out: N = {_counts(left)})" if left else "")
+            + "."
+        )
+    text += f"; the seed's method: {seed_fit.slope:.2f} (N = {_counts(seed_entry[used_key])})"
+    higher = sorted(
+        ((n, f) for n, f in fits if n != DEFAULT_NAME and f.slope > seed_fit.slope),
+        key=lambda nf: -nf[1].slope,
+    )
+    if higher:
+        text += "; higher than the seed's: " + ", ".join(f"{n} {f.slope:.2f}" for n, f in higher)
+    else:
+        text += "; no variant's is higher than the seed's"
+    return text + "."
 
 
 def _ratio(a: float, b: float) -> str:
@@ -623,19 +707,32 @@ def figure_variants(
     left.set_ylabel(f"RMS error of T, t = {t:g} (nondimensional)")
     left.set_title(f"Error against cost per step, N = {pair_particles:,}", fontsize=9)
     floors: dict[int, float] = {}
+    at_floors: dict[int, float] = {}
     for v in variants:
         series = sorted(
             (r for r in at_t if r["role"] == "jitter" and r["variant"] == v.name),
             key=lambda r: r["particles"],
         )
         if series:
-            right.plot(
+            (line,) = right.plot(
                 [r["particles"] for r in series],
                 [r["rms_T"] for r in series],
                 marker=marker[v.name],
                 label=v.name,
             )
             floors.update({r["particles"]: r["floor"] for r in series})
+            at_series = [r for r in series if math.isfinite(r.get("rms_T_at_particles", math.nan))]
+            right.plot(
+                [r["particles"] for r in at_series],
+                [r["rms_T_at_particles"] for r in at_series],
+                ls="--",
+                marker=marker[v.name],
+                mfc="none",
+                color=line.get_color(),
+            )
+            for r in at_series:  # the largest over the variants (it depends on the positions)
+                n = r["particles"]
+                at_floors[n] = max(r["at_particles_floor"], at_floors.get(n, 0.0))
     if floors:
         ns = sorted(floors)
         right.plot(
@@ -645,11 +742,23 @@ def figure_variants(
             lw=1,
             label=f"{conv.FLOOR_MARGIN:g}x interpolation floor ({conv.METHOD})",
         )
+    if at_floors:
+        ns = sorted(at_floors)
+        right.plot(
+            ns,
+            [conv.FLOOR_MARGIN * at_floors[n] for n in ns],
+            "k--",  # dashed like the at-particles errors; the linear floor is dotted
+            lw=0.8,
+            label=f"{conv.FLOOR_MARGIN:g}x {conv.AT_PARTICLES} floor",
+        )
     right.set_xscale("log")
     right.set_yscale("log")
     right.set_xlabel("fluid particles N (jittered lattice 0.1 l0)")
     right.set_ylabel(f"RMS error of T, t = {t:g} (nondimensional)")
-    right.set_title("Error against N", fontsize=9)
+    right.set_title(
+        f"Error against N; solid: {conv.METHOD}, dashed (open markers): {conv.AT_PARTICLES}",
+        fontsize=9,
+    )
     if floors:
         right.legend(fontsize=7)
     fig.suptitle(
@@ -837,7 +946,11 @@ def _markdown(data: VariantsData, a_name: str, a_note: str, command: str, two_po
         + f". Errors: RMS of T against the grid-converged reference (projection {levels}), "
         f"{conv.METHOD} interpolation onto its cells; the (a)-(b) difference interpolates both "
         f"runs the same way onto the same cells. Points within {conv.FLOOR_MARGIN:g}x the "
-        "interpolation floor or the reference's own error are left out of the order fits. Cost: "
+        "interpolation floor or the reference's own error are left out of the order fits. "
+        f"The {conv.AT_PARTICLES} error samples the reference at the fluid particles instead "
+        "(bicubic spline; RMS over the particles of T_particle - T_ref(x_p, y_p)); its floor is "
+        "the reference's level difference at the particles and the spline's own error, and its "
+        f"order fit leaves out the points within {conv.FLOOR_MARGIN:g}x that floor. Cost: "
         "seconds per step on this shared 2-core machine, two runs at a time (see below the "
         f"table). Note: {a_note}.",
         "",
@@ -853,25 +966,25 @@ def _markdown(data: VariantsData, a_name: str, a_note: str, command: str, two_po
     lines += [
         "| variant | outcome (a) / (b) | "
         + " | ".join(head)
-        + f" | order t={t_last:g} | CPU s/step | CPU vs seed | stepping wall s/step | run wall "
-        "s/step | PPE it/step |",
-        "|---|---|" + "---|" * (len(head) + 6),
+        + f" | order t={t_last:g} | order {conv.AT_PARTICLES} t={t_last:g} | CPU s/step | "
+        "CPU vs seed | stepping wall s/step | run wall s/step | PPE it/step |",
+        "|---|---|" + "---|" * (len(head) + 7),
     ]
     for r in data.summary:
         cells = [_fmt(r[f"error_a_t{t:g}"]) for t in times]
         cells += [_fmt(r[f"error_b_t{t:g}"]) for t in times]
         cells += [_fmt(r[f"difference_ab_t{t:g}"]) for t in times]
-        order = _fmt(r[f"order_t{t_last:g}"], ".2f")
-        se = r[f"order_stderr_t{t_last:g}"]
-        if order != "-" and math.isfinite(se):
-            order += f" ± {se:.2f}"
+        order = _fmt_order(r[f"order_t{t_last:g}"], r[f"order_stderr_t{t_last:g}"])
+        order_at = _fmt_order(
+            r[f"order_at_particles_t{t_last:g}"], r[f"order_at_particles_stderr_t{t_last:g}"]
+        )
         outcome = " / ".join(
             _short(r[f"outcome_{role}"], r[f"stop_time_{role}"]) for role in ("a", "b")
         )
         lines.append(
             f"| {r['variant']} | {outcome} | "
             + " | ".join(cells)
-            + f" | {order} | {_fmt(r['cpu_per_step_pair_mean'], '.3g')} | "
+            + f" | {order} | {order_at} | {_fmt(r['cpu_per_step_pair_mean'], '.3g')} | "
             f"{_fmt(r['cpu_per_step_ratio'], '.2f')} | "
             f"{_fmt(r['stepping_wall_per_step_pair_mean'], '.3g')} | "
             f"{_fmt(r['wall_per_step_pair_mean'], '.3g')} | "
@@ -880,16 +993,22 @@ def _markdown(data: VariantsData, a_name: str, a_note: str, command: str, two_po
     lines += [
         "",
         "Per-step costs are means over the (a) and (b) runs: CPU (the stepper's phase process "
-        "times), stepping wall (the stepper's own wall time) and run wall (the whole run from "
-        "set-up to the written file; Numba compilation is not in it: each pool worker compiles "
+        "times), stepping wall (the stepper's own wall time) and run wall (the whole solver call "
+        "from set-up to its result; Numba compilation is not in it: each pool worker compiles "
         "before its first run). CPU vs seed is the geometric mean over every run (same "
         "arrangement and N) completed by both; it is the cost figure to quote, as wall times "
         "on this shared machine mostly measure the other jobs.",
         "",
-        "Jittered-lattice errors (RMS of T against the converged reference) by N:",
+        f"Jittered-lattice errors (RMS of T against the converged reference) by N, {conv.METHOD} "
+        f'and {conv.AT_PARTICLES} (its floor in brackets; "(floor)": within '
+        f"{conv.FLOOR_MARGIN:g}x the floor, left out of the fit):",
         "",
-        "| variant | t | " + " | ".join(f"N={n:,}" for n in p.jitter_counts) + " | order |",
-        "|---|---|" + "---|" * (len(p.jitter_counts) + 1),
+        "| variant | t | "
+        + " | ".join(f"N={n:,} ({conv.METHOD})" for n in p.jitter_counts)
+        + f" | order ({conv.METHOD}) | "
+        + " | ".join(f"N={n:,} ({conv.AT_PARTICLES})" for n in p.jitter_counts)
+        + f" | order ({conv.AT_PARTICLES}) |",
+        "|---|---|" + "---|" * (2 * len(p.jitter_counts) + 2),
     ]
     for v in data.variants:
         for t in times:
@@ -898,16 +1017,25 @@ def _markdown(data: VariantsData, a_name: str, a_note: str, command: str, two_po
                 for r in data.rows
                 if r["variant"] == v.name and r["role"] == "jitter" and r["time"] == t
             }
-            cells = []
+            cells, cells_at = [], []
             for n in p.jitter_counts:
                 r = at.get(n)
                 if r is None or not r["completed"]:
                     cells.append("stopped" if r is not None else "-")
+                    cells_at.append(cells[-1])
                 else:
                     cells.append(_fmt(r["rms_T"]) + ("" if r["resolved"] else " (floor)"))
-            fit = data.orders.get((v.name, t), {}).get("fit")
+                    cells_at.append(
+                        f"{_fmt(r['rms_T_at_particles'])} [{_fmt(r['at_particles_floor'], '.1e')}]"
+                        + ("" if r["resolved_at_particles"] else " (floor)")
+                    )
+            entry = data.orders.get((v.name, t), {})
             lines.append(
-                f"| {v.name} | {t:g} | " + " | ".join(cells) + f" | {conv._fmt_fit(fit)} |"
+                f"| {v.name} | {t:g} | "
+                + " | ".join(cells)
+                + f" | {conv._fmt_fit(entry.get('fit'))} | "
+                + " | ".join(cells_at)
+                + f" | {conv._fmt_fit(entry.get('fit_at_particles'))} |"
             )
     if data.failed:
         lines += ["", "Runs that did not complete:", "", *conv.failure_lines(data.failed)]
@@ -920,6 +1048,13 @@ def _markdown(data: VariantsData, a_name: str, a_note: str, command: str, two_po
         "",
     ]
     return "\n".join(lines)
+
+
+def _fmt_order(slope: float, stderr: float) -> str:
+    order = _fmt(slope, ".2f")
+    if order != "-" and math.isfinite(stderr):
+        order += f" ± {stderr:.2f}"
+    return order
 
 
 def _short(outcome: str, stop_time: float) -> str:

@@ -16,7 +16,21 @@ from mps.scene import load_scene
 TIMES = (0.0025, 0.005)
 
 
-def _row(variant, role, n, t, rms, *, resolved=True, cpu=0.01, wall=0.02, completed=True):
+def _row(
+    variant,
+    role,
+    n,
+    t,
+    rms,
+    *,
+    resolved=True,
+    cpu=0.01,
+    wall=0.02,
+    completed=True,
+    rms_at=None,
+    at_floor=1e-5,
+):
+    rms_at = rms if rms_at is None else rms_at
     return {
         "variant": variant,
         "role": role,
@@ -26,6 +40,9 @@ def _row(variant, role, n, t, rms, *, resolved=True, cpu=0.01, wall=0.02, comple
         "rms_T": rms if completed else math.nan,
         "floor": 1e-3,
         "resolved": resolved and completed,
+        "rms_T_at_particles": rms_at if completed else math.nan,
+        "at_particles_floor": at_floor,
+        "resolved_at_particles": completed and rms_at > conv.FLOOR_MARGIN * at_floor,
         "completed": completed,
         "outcome": "completed" if completed else "stopped: particle 1 left the box",
         "cpu_per_step": cpu if completed else math.nan,
@@ -34,15 +51,19 @@ def _row(variant, role, n, t, rms, *, resolved=True, cpu=0.01, wall=0.02, comple
     }
 
 
-def _synthetic(variants_errors):
-    """Rows for each variant: {name: (err_a, err_b, order, cpu)} at both times."""
+def _synthetic(variants_errors, at_orders=None):
+    """Rows for each variant: {name: (err_a, err_b, order, cpu)} at both times; the
+    at-particles error of the jitter runs follows at_orders[name] (default: the same order)."""
     rows = []
     for name, (err_a, err_b, order, cpu) in variants_errors.items():
+        at_order = (at_orders or {}).get(name, order)
         for t in TIMES:
             rows.append(_row(name, "a", 2500, t, err_a, cpu=cpu))
             rows.append(_row(name, "b", 2500, t, err_b, cpu=cpu))
             for n in (625, 2500, 10000):
-                rows.append(_row(name, "jitter", n, t, 0.3 * (n**-0.5) ** order, cpu=cpu))
+                rms = 0.3 * (n**-0.5) ** order
+                rms_at = 0.2 * (n**-0.5) ** at_order
+                rows.append(_row(name, "jitter", n, t, rms, cpu=cpu, rms_at=rms_at))
     return rows
 
 
@@ -85,6 +106,47 @@ def test_orders_recover_the_synthetic_power_law_and_leave_out_unresolved_points(
     hs = orders[("ppe hs", 0.005)]
     assert hs["used"] == [625, 2500] and hs["left_out"] == [10000]
     assert hs["fit"].points == 2 and math.isnan(hs["fit"].stderr)
+
+
+def test_at_particles_orders_use_their_own_error_and_floor():
+    # The linear error of the seed's jitter runs is at its floor (unresolved); at the
+    # particles the seed converges at 0.9 and gradient corrected at 2.1, except that
+    # gradient corrected's N = 10000 run is within 2x its at-particles floor.
+    errors = {name: ERRORS[name] for name in (va.DEFAULT_NAME, "gradient corrected")}
+    rows = _synthetic(errors, at_orders={va.DEFAULT_NAME: 0.9, "gradient corrected": 2.1})
+    rows = [
+        {**r, "resolved": False} if r["role"] == "jitter" and r["variant"] == va.DEFAULT_NAME else r
+        for r in rows
+    ]
+    rows = [
+        {**r, "rms_T_at_particles": 1.5e-5, "resolved_at_particles": False}
+        if r["variant"] == "gradient corrected"
+        and r["role"] == "jitter"
+        and r["particles"] == 10000
+        else r
+        for r in rows
+    ]
+    orders = va.variant_orders(rows, TIMES)
+    seed, gc = orders[(va.DEFAULT_NAME, 0.005)], orders[("gradient corrected", 0.005)]
+    assert seed["fit"] is None and seed["left_out"] == [625, 2500, 10000]
+    assert seed["fit_at_particles"].slope == pytest.approx(0.9, rel=1e-12)
+    assert gc["used_at_particles"] == [625, 2500] and gc["left_out_at_particles"] == [10000]
+    assert gc["fit_at_particles"].slope == pytest.approx(2.1, rel=1e-12)
+    summary = va.summary_rows(VARIANTS[:1] + VARIANTS[3:4], rows, {}, orders, TIMES)
+    by = {r["variant"]: r for r in summary}
+    assert math.isnan(by[va.DEFAULT_NAME]["order_t0.005"])
+    assert by[va.DEFAULT_NAME]["order_at_particles_t0.005"] == pytest.approx(0.9, rel=1e-12)
+    assert by["gradient corrected"]["order_at_particles_t0.005"] == pytest.approx(2.1, rel=1e-12)
+    assert by["gradient corrected"]["order_at_particles_counts_t0.005"] == "625 2500"
+    assert by["gradient corrected"]["order_at_particles_left_out_t0.005"] == "10000"
+    assert by["gradient corrected"]["at_particles_floor_max"] == 1e-5
+    text = "\n".join(va.answer_lines(summary, orders, TIMES, two_point=False))
+    assert (
+        "against its own floor): highest gradient corrected, 2.10 in l0 at t = 0.005 (jittered "
+        "lattice, N = 625, 2,500 above 2x the floor, two-point fit); the seed's method: 0.90 "
+        "(N = 625, 2,500, 10,000)" in text
+    )
+    assert "higher than the seed's: gradient corrected 2.10" in text
 
 
 def test_summary_rows_costs_are_ratios_to_the_seed():
@@ -133,9 +195,14 @@ def test_answers_are_computed_from_the_rows():
     # closest (a)-(b): ppe hs, |2e-2 - 1.5e-2| = 5e-3 against the seed's 3e-2: 6.00x
     assert "**Which variant brings (a) and (b) closest?** ppe hs" in text
     assert "5.00e-03" in text and "3.00e-02" in text and "6.00x closer" in text
-    # highest order: gradient corrected 1.60 (three points, least squares), seed 0.50
-    assert "Highest: gradient corrected, 1.60 ± 0.00" in text
-    assert "the seed's method: 0.50" in text
+    # highest order: gradient corrected 1.60 (three points, least squares), seed 0.50, on
+    # the linear error and (same synthetic orders) at the particles
+    assert "On the linear error onto the reference's cells: highest gradient corrected, " in text
+    assert "1.60 ± 0.00 in l0 at t = 0.005 (jittered lattice, N = 625, 2,500, 10,000" in text
+    assert "the seed's method: 0.50 (N = 625, 2,500, 10,000)" in text
+    assert "higher than the seed's: gradient corrected 1.60, ppe hs 1.00, ppe mixed 0.80" in text
+    assert "On the at-particles error (the reference sampled at the fluid particles" in text
+    assert text.count("highest gradient corrected, 1.60") == 2
     assert "gradient corrected 2.00x" in text and "ppe hs 1.20x" in text
     assert "25 of 25 runs completed." in text
 
@@ -148,7 +215,9 @@ def test_answers_say_when_the_seed_is_closest_and_when_no_order_is_resolved():
     summary = va.summary_rows(VARIANTS[:2], rows, diffs, orders, TIMES)
     text = "\n".join(va.answer_lines(summary, orders, TIMES, two_point=True))
     assert "None beats the seed's method" in text and "4.00x the seed's" in text
-    assert "No variant has two resolved jitter counts" in text
+    assert "On the linear error onto the reference's cells: no variant has two resolved" in text
+    # At the particles the same runs are resolved (their own floor is 1e-5): ppe hs 1.00.
+    assert "against its own floor): highest ppe hs, 1.00" in text
 
 
 def test_unavailable_variants_are_reported_with_the_options_error():
@@ -261,7 +330,20 @@ def test_a_tiny_study_runs_end_to_end(tmp_path):
         assert row["completed"] == (row["outcome"] == "completed"), row
         assert row["completed"] or row["outcome"].startswith(("stopped", "failed")), row
         assert math.isfinite(row["rms_T"]) == row["completed"], row
+        # Every row carries the at-particles error and its floor (NaN for a stopped run).
+        assert math.isfinite(row["rms_T_at_particles"]) == row["completed"], row
+        assert math.isfinite(row["at_particles_floor"]) == row["completed"], row
+        if row["completed"]:
+            # The stand-in reference has no T_levels and T_error_rms = 0: the floor is the
+            # spline's own error on the initial hot_blob (16 cells) at the particles' positions
+            # of each time, measured 0.041 to 0.060 (N = 64).
+            assert 0.0 < row["at_particles_floor"] < 0.12, row
+    for key in ("order_at_particles_t0.0005", "order_at_particles_counts_t0.0005"):
+        assert key in seed, key
+    assert "at-particles" in result.markdown
     runs_csv, summary_csv = result.tables
+    assert "rms_T_at_particles" in runs_csv.read_text().splitlines()[0]
+    assert "order_at_particles_t0.0005" in summary_csv.read_text().splitlines()[0]
     assert len(runs_csv.read_text().splitlines()) == 1 + 3 * len(summary) * 2
     assert len(summary_csv.read_text().splitlines()) == 1 + len(summary)
     assert result.figures[0].stat().st_size > 0

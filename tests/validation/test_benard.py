@@ -99,6 +99,8 @@ def test_mps_steady_benard_against_references_and_toward_them_with_N(reference_s
         ds = run_mps(_benard(), MPSOptions(particles=n), progress=False)
         steady = _steady(ds)
         errors[n] = {q: abs(steady[q] - ref[q]) / ref[q] for q in ref}
+        print(f"N = {n}: " + ", ".join(f"{q} {steady[q]:.4f} ({errors[n][q]:+.4f})" for q in ref))
+    print("references' mean: " + ", ".join(f"{q} {ref[q]:.4f}" for q in ref))
     for q in ref:
         assert errors[2500][q] < MPS_2500_BOUND[q], (q, errors)
         assert errors[10000][q] < errors[2500][q], (q, errors)
