@@ -40,6 +40,13 @@ SOLVER = "mps"
 CHECKPOINT_FIELDS = ("x", "y", "u", "v", "p", "T", "C", "q")
 # Relative slack when comparing times (output and diagnostics times are hit to rounding).
 TIME_EPS = 1e-12
+# A run whose stable time step falls below this fraction of the largest one it has had is
+# stopped as blown up: the flow has run away while every value is still finite and every
+# particle inside (measured 2026-12-15: two hot_blob runs at N = 10,000 from the lattice
+# reached dt = 2.7e-12 and 1.2e-28 at t ~ 0.0024 and stepped for over 12 minutes without
+# advancing; legitimate runs here stay within 1e-2 of their largest step: hot_blob's dt
+# falls from the diagnostics interval 1e-5 to ~1e-6 at Ra = 1e6 or Courant 0.05).
+DT_COLLAPSE = 1e-4
 
 
 class SimulationBlowup(RuntimeError):
@@ -362,6 +369,7 @@ def simulate(
 
         bar = run_bar(end, f"mps {scene.name}", initial=state.t)
     stop_reason = "end_time"
+    largest_dt = 0.0  # of this process's steps (a resumed run starts again: a guard only)
     try:
         while state.t < end * (1.0 - TIME_EPS):
             if options.max_steps is not None and state.step >= options.max_steps:
@@ -372,6 +380,10 @@ def simulate(
             dt = stepper.stable_dt(state)
             if not math.isfinite(dt):
                 dt = interval
+            largest_dt = max(largest_dt, dt)
+            if dt < DT_COLLAPSE * largest_dt:
+                problem = collapse_problem(stepper, state, dt, largest_dt)
+                raise _blowup(stepper, options, rec, state, state, problem, out, wall_start)
             landing = dt >= remaining * (1.0 - 1e-9)
             if landing:
                 dt = remaining
@@ -409,6 +421,17 @@ def simulate(
         with stepper.timer.phase("output"):
             io.write_run(ds, out)
     return ds
+
+
+def collapse_problem(stepper: Stepper, state: State, dt: float, largest_dt: float) -> str:
+    """The blow-up message of a collapsed time step, naming the fastest fluid particle."""
+    speed = np.hypot(state.u, state.v)
+    k = int(np.argmax(speed))
+    return (
+        f"time step collapsed: stable dt = {dt:.3g} < {DT_COLLAPSE:g} x the run's largest "
+        f"{largest_dt:.3g}; fastest fluid particle {k} at (x = {state.x[k]:.6g}, "
+        f"y = {state.y[k]:.6g}), speed {speed[k]:.3g}, before the step"
+    )
 
 
 def _timings(stepper: Stepper, wall_start: float) -> dict[str, float]:

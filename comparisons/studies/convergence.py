@@ -94,6 +94,18 @@ class ConvergencePlan:
     references: tuple[tuple[str, int], ...]
     converged_levels: tuple[int, int, int]
     output_step: float = OUTPUT_STEP
+    series_variant_counts: tuple[int, ...] = ()  # SERIES_VARIANT's own series (none: empty)
+
+
+# The seed's method does not converge on hot_blob (order ~0 at the particles, and it loses
+# particles from a lattice at N = 625 to 40,000 and from the jittered lattice at 160,000),
+# so the variants study's best variant, the corrected gradient with Fickian shifting
+# (issue 8), runs as a series of its own: lattice and jittered lattice at every count but
+# 160,000 (the seed's 160,000 runs took 25-30 min to t = 0.0015-0.0022 before they stopped,
+# measured 2026-12-15; one to t = 0.005 with shifting would take about two hours).
+SERIES_VARIANT = "corrected+fickian"
+SERIES_VARIANT_OPTIONS = {"gradient": "corrected", "shifting": "fickian"}
+SERIES_VARIANT_ARRANGEMENTS = ("lattice", "jitter")
 
 
 def plan(quick: bool) -> ConvergencePlan:
@@ -105,6 +117,7 @@ def plan(quick: bool) -> ConvergencePlan:
             arrangements=("relaxed", "lattice", "jitter"),
             references=(("projection", 50), ("projection", 100), ("fipy", 100), ("pypde", 100)),
             converged_levels=QUICK_LEVELS,
+            series_variant_counts=(625, 2500, 10000),
         )
     return ConvergencePlan(
         counts=(625, 2500, 10000, 40000, 160000),
@@ -114,6 +127,7 @@ def plan(quick: bool) -> ConvergencePlan:
             + [(s, n) for s in ("fipy", "pypde") for n in (50, 100, 200)]
         ),
         converged_levels=FULL_LEVELS,
+        series_variant_counts=(625, 2500, 10000, 40000),
     )
 
 
@@ -157,6 +171,11 @@ def convergence_runs(p: ConvergencePlan, scene: Scene) -> list[StudyRun]:
             if arrangement == "relaxed" and n in missing:
                 continue  # the jittered lattice stands in for it (said in the markdown)
             runs.append(mps_run(scene, n, arrangement))
+    for n in p.series_variant_counts:
+        for arrangement in SERIES_VARIANT_ARRANGEMENTS:
+            runs.append(
+                mps_run(scene, n, arrangement, variant=SERIES_VARIANT, **SERIES_VARIANT_OPTIONS)
+            )
     runs += [grid_run(scene, solver, n) for solver, n in p.references]
     return runs
 
@@ -343,7 +362,8 @@ def fit_order(x: Any, error: Any) -> OrderFit:
 
 
 def orders(rows: list[dict[str, Any]]) -> dict[tuple[str, float], dict[str, Any]]:
-    """Observed order per MPS arrangement (default options) and per grid solver, per time.
+    """Observed order per MPS arrangement (default options, and SERIES_VARIANT's series) and
+    per grid solver, per time.
 
     Each entry: "l0" (and "N" for MPS) fitted on the METHOD error of the resolved points,
     "used" / "left_out" (run labels); for MPS also "l0_at_particles", "N_at_particles",
@@ -353,10 +373,9 @@ def orders(rows: list[dict[str, Any]]) -> dict[tuple[str, float], dict[str, Any]
     out: dict[tuple[str, float], dict[str, Any]] = {}
     groups: dict[tuple[str, float], list[dict[str, Any]]] = {}
     for row in rows:
-        if row["variant"]:
+        if row["variant"] not in ("", SERIES_VARIANT):
             continue
-        name = f"MPS {ARRANGEMENT_NAMES.get(row['arrangement'], row['arrangement'])}"
-        key = (name if row["solver"] == "mps" else row["solver"], row["time"])
+        key = (series_name(row), row["time"])
         groups.setdefault(key, []).append(row)
     for key, group in groups.items():
         used = [g for g in group if g["resolved"]]
@@ -385,17 +404,20 @@ def orders(rows: list[dict[str, Any]]) -> dict[tuple[str, float], dict[str, Any]
 # --------------------------------------------------------------------------- figures
 
 
+def series_name(row: dict[str, Any]) -> str:
+    """'MPS <arrangement>[ <series variant>]' for an MPS row, the solver's name otherwise."""
+    if row["solver"] != "mps":
+        return row["solver"]
+    name = f"MPS {ARRANGEMENT_NAMES.get(row['arrangement'], row['arrangement'])}"
+    return f"{name} {row['variant']}" if row["variant"] else name
+
+
 def _series(rows: list[dict[str, Any]], t: float) -> dict[str, list[dict[str, Any]]]:
     out: dict[str, list[dict[str, Any]]] = {}
     for row in rows:
-        if row["variant"] or abs(row["time"] - t) > 1e-12:
+        if row["variant"] not in ("", SERIES_VARIANT) or abs(row["time"] - t) > 1e-12:
             continue
-        name = (
-            f"MPS {ARRANGEMENT_NAMES.get(row['arrangement'], row['arrangement'])}"
-            if row["solver"] == "mps"
-            else row["solver"]
-        )
-        out.setdefault(name, []).append(row)
+        out.setdefault(series_name(row), []).append(row)
     for group in out.values():
         group.sort(key=lambda g: g["l0"], reverse=True)
     return out
@@ -701,6 +723,15 @@ def _markdown(data: ConvergenceData, command: str) -> str:
         f"{FLOOR_MARGIN:g}x that floor.",
         "",
     ]
+    if p.series_variant_counts:
+        lines += [
+            f"The {SERIES_VARIANT} series (gradient corrected, Fickian shifting: the variants "
+            "study's best) runs from the lattice and the jittered lattice at N = "
+            + ", ".join(f"{n:,}" for n in p.series_variant_counts)
+            + "; every other MPS series uses the seed's options. Runs that stopped (a particle "
+            "through a wall) are listed below and are not in the fits.",
+            "",
+        ]
     if data.relaxed_missing:
         missing = ", ".join(f"{n:,}" for n in data.relaxed_missing)
         lines += [

@@ -89,8 +89,16 @@ def pareto_front(times: Any, errors: Any) -> list[int]:
     return front
 
 
+def mps_error(row: dict[str, Any]) -> float:
+    """An MPS row's error for the answer: at the particles (the lower-floor measure of the
+    same RMS of T) where the row has it, else the METHOD error on the reference's cells."""
+    at = row.get("rms_T_at_particles", math.nan)
+    return float(at) if at is not None and math.isfinite(at) else float(row["rms_T"])
+
+
 def answer(rows: list[dict[str, Any]], fits: dict, target_row: dict[str, Any] | None) -> dict:
-    """The N and wall time MPS needs to match `target_row`'s error, per arrangement."""
+    """The N and wall time MPS needs to match `target_row`'s error, per MPS series
+    (each arrangement with the seed's options, and the convergence study's series variant)."""
     out: dict[str, Any] = {"target": target_row, "arrangements": {}}
     if target_row is None:
         return out
@@ -101,17 +109,19 @@ def answer(rows: list[dict[str, Any]], fits: dict, target_row: dict[str, Any] | 
     out["target_resolved"] = target_row["resolved"]
     groups: dict[str, list[dict[str, Any]]] = {}
     for r in rows:
-        if r["solver"] == "mps" and not r["variant"]:
-            groups.setdefault(r["arrangement"], []).append(r)
+        if r["solver"] == "mps" and r["variant"] in ("", conv.SERIES_VARIANT):
+            key = r["arrangement"] + (f" {r['variant']}" if r["variant"] else "")
+            groups.setdefault(key, []).append(r)
     for arrangement, group in groups.items():
-        name = f"MPS {conv.ARRANGEMENT_NAMES.get(arrangement, arrangement)}"
-        reached = sorted((r for r in group if r["rms_T"] <= target), key=lambda r: r["wall_time"])
+        name = conv.series_name(group[0])
+        reached = sorted((r for r in group if mps_error(r) <= target), key=lambda r: r["wall_time"])
         entry: dict[str, Any] = {"name": name}
         if reached:
             entry.update(kind="measured", particles=reached[0]["particles"])
             entry["wall_time"] = reached[0]["wall_time"]
         else:
-            fit = fits.get((name, ANSWER_TIME), {}).get("N")
+            series_fits = fits.get((name, ANSWER_TIME), {})
+            fit = series_fits.get("N_at_particles") or series_fits.get("N")
             good = [r for r in group if math.isfinite(r["wall_time"]) and r["wall_time"] > 0]
             if fit is not None and fit.slope < 0.0 and len(good) >= 2:
                 n_needed = fit.solve(target)
@@ -125,12 +135,12 @@ def answer(rows: list[dict[str, Any]], fits: dict, target_row: dict[str, Any] | 
                     error_slope=fit.slope,
                     time_slope=cost.slope,
                     largest_n=max(r["particles"] for r in group),
-                    best_error=min(r["rms_T"] for r in group),
+                    best_error=min(mps_error(r) for r in group),
                 )
             else:
                 entry.update(
                     kind="none",
-                    best_error=min(r["rms_T"] for r in group),
+                    best_error=min(mps_error(r) for r in group),
                     reason="the error does not decrease with N in these runs (no order to "
                     "extrapolate from)",
                 )
@@ -234,7 +244,9 @@ def _answer_lines(result: dict) -> list[str]:
     lines = [
         f"- Target: FiPy at {FIPY_GRID} x {FIPY_GRID} has RMS error {target['rms_T']:.2e} at "
         f"t = {ANSWER_TIME:g} against the converged reference and took "
-        f"{target['wall_time']:.1f} s."
+        f"{target['wall_time']:.1f} s. MPS errors here are taken at the particles (the "
+        "reference sampled at each fluid particle; the lower-floor measure, see the "
+        "convergence study), and each fit is that series' at-particles order in N."
     ]
     if not result["target_resolved"]:
         lines.append(

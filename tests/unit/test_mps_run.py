@@ -61,6 +61,34 @@ def test_blowup_names_particle_step_time_and_writes_last_good_state(tmp_path: Pa
     assert np.isfinite(good.x.values[-1]).all()
 
 
+def test_collapsing_time_step_stops_the_run(tmp_path: Path, monkeypatch):
+    """A run whose stable dt keeps shrinking (a runaway flow with finite values, particles
+    inside) stops once dt < DT_COLLAPSE x its largest, names the fastest particle, step and
+    time, and keeps its last good state. Here the stable dt is made to fall 10x per step."""
+    from mps import run as run_module
+    from mps.stepper import Stepper
+
+    original = Stepper.stable_dt
+    calls = []
+
+    def shrinking(self, state):
+        calls.append(state.step)
+        return original(self, state) * 0.1 ** len(calls)
+
+    monkeypatch.setattr(Stepper, "stable_dt", shrinking)
+    out = tmp_path / "collapse.nc"
+    with pytest.raises(
+        SimulationBlowup, match=r"time step collapsed: .* particle \d+ .* at step 4, t = "
+    ) as info:
+        run_mps(load_scene("hot_blob"), MPSOptions(particles=400), out=out, progress=False)
+    # dt_k = 0.1^k dt_stable: the fifth stable dt is 1e-4 of the first, the first below it.
+    assert run_module.DT_COLLAPSE == 1e-4 and len(calls) == 5
+    assert str(out.with_suffix(".lastgood.nc")) in str(info.value)
+    good = io.read_run(out.with_suffix(".lastgood.nc"))
+    assert good.attrs["stop_reason"] == "blowup" and int(good.attrs["steps"]) == 4
+    assert not out.exists()
+
+
 def test_resume_equals_uninterrupted_run(tmp_path: Path):
     scene = load_scene("hot_blob")
     common = {"particles": 400, "checkpoint_every": 4}

@@ -93,6 +93,34 @@ def test_orders_leave_out_unresolved_points():
     assert fits["N"].slope == pytest.approx(-1.0)
 
 
+def test_orders_fit_the_series_variant_apart_and_skip_other_variants():
+    """The best variant's rows form their own series; other option variants (Pareto rows)
+    are in no fit. Errors ~ l0^2 and ~ l0^1 by construction."""
+    rows = []
+    for variant, order in ((conv.SERIES_VARIANT, 2.0), ("", 1.0), ("courant 0.5", 3.0)):
+        for n in (625, 2500, 10000):
+            rows.append(
+                {
+                    "variant": variant,
+                    "solver": "mps",
+                    "arrangement": "jitter",
+                    "time": 0.005,
+                    "run": f"N={n} {variant}",
+                    "particles": n,
+                    "l0": 1 / math.sqrt(n),
+                    "rms_T": 0.5 * (1 / math.sqrt(n)) ** order,
+                    "resolved": True,
+                }
+            )
+    fits = conv.orders(rows)
+    assert set(fits) == {
+        ("MPS jitter 0.1", 0.005),
+        (f"MPS jitter 0.1 {conv.SERIES_VARIANT}", 0.005),
+    }
+    assert fits[(f"MPS jitter 0.1 {conv.SERIES_VARIANT}", 0.005)]["l0"].slope == pytest.approx(2.0)
+    assert fits[("MPS jitter 0.1", 0.005)]["l0"].slope == pytest.approx(1.0)
+
+
 # --------------------------------------------------------------------------- Pareto
 
 
@@ -166,6 +194,35 @@ def test_pareto_answer_measured_when_reached():
     }
     entry = pareto.answer(rows, conv.orders(rows), target)["arrangements"]["lattice"]
     assert (entry["kind"], entry["particles"], entry["wall_time"]) == ("measured", 2500, 15.0)
+
+
+def test_pareto_answer_uses_the_at_particles_error_and_the_series_variant():
+    """Rows with an at-particles error are judged and fitted on it (here ~ N^-1 while the
+    cell-interpolated error is stuck at its floor), and the series variant is its own entry."""
+    rows = []
+    for variant in ("", conv.SERIES_VARIANT):
+        for r in _mps_lattice_rows((625, 5e-2, 2.0), (2500, 5e-2, 16.0), (10000, 5e-2, 128.0)):
+            n = r["particles"]
+            at = 0.1 * (n / 625) ** -1.0 if variant else 0.1
+            rows.append(
+                {**r, "variant": variant, "rms_T_at_particles": at, "resolved_at_particles": True}
+            )
+    target = {
+        "solver": "fipy",
+        "grid": 200,
+        "rms_T": 0.1 / 64,
+        "wall_time": 70.0,
+        "resolved": True,
+        "reference_error_rms": 1e-5,
+    }
+    result = pareto.answer(rows, conv.orders(rows), target)["arrangements"]
+    assert result["lattice"]["kind"] == "none"  # flat at-particles error: no order
+    entry = result[f"lattice {conv.SERIES_VARIANT}"]
+    assert entry["name"] == f"MPS (b) lattice {conv.SERIES_VARIANT}"
+    assert entry["kind"] == "extrapolated"
+    # error ~ N^-1 reaches 1/64 of the N = 625 error at 625 * 64; time ~ N^1.5.
+    assert entry["particles"] == pytest.approx(625 * 64, rel=1e-9)
+    assert entry["wall_time"] == pytest.approx(2.0 * 64**1.5, rel=1e-9)
 
 
 # --------------------------------------------------------------------------- stability
@@ -348,3 +405,5 @@ def test_convergence_and_pareto_plans_build_valid_specs(quick):
     # relaxed only where it exists: never made by a study
     missing = set(conv.relaxed_missing(p.counts))
     assert not any(r.arrangement == "relaxed" and r.particles in missing for r in runs)
+    series = {(r.arrangement, r.particles) for r in runs if r.variant == conv.SERIES_VARIANT}
+    assert series == {(a, n) for a in ("lattice", "jitter") for n in p.series_variant_counts}
