@@ -260,7 +260,7 @@ def make_report(
             "MPS (Koshizuka & Oka 1996) against three Eulerian references on the seed's problems "
             "(Ichikawa, Labrosse & Kurita). All numbers are nondimensional (length L, time "
             "L^2/kappa) and were computed by the run that wrote this file. Regenerate with "
-            f"`make compare{' QUICK=1' if quick else ''}`.",
+            f"`make compare{' QUICK=1' if quick else ''}{' FULL=1' if full else ''}`.",
             "",
             answers(arrangement) + study_answers(sections),
             *[s.markdown for s in sections],

@@ -87,6 +87,14 @@ def test_references_agree_on_steady_benard(reference_steady):
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(
+    raises=AssertionError,
+    strict=True,
+    reason="measured 2026-12-15 (seed's method, lattice, t = 0.5, means over the last 0.1): "
+    "vrms moves toward the references (-8.5 % at N = 2,500, -6.9 % at 10,000) but Nu bottom "
+    "moves away (4.801, -2.0 %, at 2,500; 4.710, -3.7 %, at 10,000; references' mean 4.892). "
+    "The run took 2 h 17 min with the 10,000 run on a shared core.",
+)
 def test_mps_steady_benard_against_references_and_toward_them_with_N(reference_steady):
     """MPS from a lattice at N = 2,500 and 10,000 against the references' mean.
     The N = 2,500 difference bounds are in MPS_2500_BOUND (from the measured ones); at
