@@ -485,8 +485,8 @@ def _markdown(
         f"{DRIFT_FACTOR:g}x its mean over the second quarter; for runs expected to settle "
         f"(benard), also mean kinetic energy over the last {ENERGY_WINDOW:.0%} of the run above "
         f"that of the {ENERGY_WINDOW:.0%} before by more than {ENERGY_GROWTH:.0%};",
-        "- stopped: the run's safety checks (non-finite value, particle through a wall) stopped "
-        "it; reason, step and time below.",
+        "- stopped: the run's safety checks (non-finite value, particle through a wall, "
+        "collapsed time step) stopped it; reason, step and time below.",
         "",
         "Density drift is the last-quarter / second-quarter ratio ('-': fewer than 8 "
         "diagnostic samples).",
