@@ -147,20 +147,25 @@ def test_pareto_answer_extrapolates_from_the_fitted_order_when_not_reached():
         }
         for n in (625, 2500, 10000)
     ]
-    target = {
-        "solver": "fipy",
-        "grid": 200,
-        "rms_T": 0.1 / 64,
-        "wall_time": 70.0,
-        "resolved": True,
-        "reference_error_rms": 1e-5,
-    }
+    target = _fipy_target(0.1 / 64)
     result = pareto.answer(rows, conv.orders(rows), target)
     entry = result["arrangements"]["lattice"]
     assert entry["kind"] == "extrapolated"
     # error ~ N^-1/2 reaches 1/64 of the N=625 error at 625 * 64^2; time ~ N^1.5.
     assert entry["particles"] == pytest.approx(625 * 64**2, rel=1e-9)
     assert entry["wall_time"] == pytest.approx(2.0 * 64**3, rel=1e-9)
+
+
+def _fipy_target(rms_T: float) -> dict:
+    """A resolved FiPy 200 x 200 target row of the Pareto answer (70 s)."""
+    return {
+        "solver": "fipy",
+        "grid": 200,
+        "rms_T": rms_T,
+        "wall_time": 70.0,
+        "resolved": True,
+        "reference_error_rms": 1e-5,
+    }
 
 
 def _mps_lattice_rows(*points: tuple[int, float, float]) -> list[dict]:
@@ -184,14 +189,7 @@ def _mps_lattice_rows(*points: tuple[int, float, float]) -> list[dict]:
 
 def test_pareto_answer_measured_when_reached():
     rows = _mps_lattice_rows((625, 1e-1, 2.0), (2500, 1e-2, 15.0), (10000, 1e-3, 120.0))
-    target = {
-        "solver": "fipy",
-        "grid": 200,
-        "rms_T": 2e-2,
-        "wall_time": 70.0,
-        "resolved": True,
-        "reference_error_rms": 1e-5,
-    }
+    target = _fipy_target(2e-2)
     entry = pareto.answer(rows, conv.orders(rows), target)["arrangements"]["lattice"]
     assert (entry["kind"], entry["particles"], entry["wall_time"]) == ("measured", 2500, 15.0)
 
@@ -207,14 +205,7 @@ def test_pareto_answer_uses_the_at_particles_error_and_the_series_variant():
             rows.append(
                 {**r, "variant": variant, "rms_T_at_particles": at, "resolved_at_particles": True}
             )
-    target = {
-        "solver": "fipy",
-        "grid": 200,
-        "rms_T": 0.1 / 64,
-        "wall_time": 70.0,
-        "resolved": True,
-        "reference_error_rms": 1e-5,
-    }
+    target = _fipy_target(0.1 / 64)
     result = pareto.answer(rows, conv.orders(rows), target)["arrangements"]
     assert result["lattice"]["kind"] == "none"  # flat at-particles error: no order
     entry = result[f"lattice {conv.SERIES_VARIANT}"]
