@@ -361,6 +361,14 @@ def fit_order(x: Any, error: Any) -> OrderFit:
     return OrderFit(float(fit.slope), float(fit.stderr), float(fit.intercept), x.size, tuple(x))
 
 
+# The error measures an order is fitted on: (error column, its "resolved" column, suffix of
+# the fit's keys). Shared with the variants study.
+ORDER_MEASURES = (
+    ("rms_T", "resolved", ""),
+    ("rms_T_at_particles", "resolved_at_particles", f"_{AT_PARTICLES.replace('-', '_')}"),
+)
+
+
 def orders(rows: list[dict[str, Any]]) -> dict[tuple[str, float], dict[str, Any]]:
     """Observed order per MPS arrangement (default options, and SERIES_VARIANT's series) and
     per grid solver, per time.
@@ -378,25 +386,18 @@ def orders(rows: list[dict[str, Any]]) -> dict[tuple[str, float], dict[str, Any]
         key = (series_name(row), row["time"])
         groups.setdefault(key, []).append(row)
     for key, group in groups.items():
-        used = [g for g in group if g["resolved"]]
-        entry: dict[str, Any] = {
-            "used": [g["run"] for g in used],
-            "left_out": [g["run"] for g in group if not g["resolved"]],
-        }
-        if len({g["l0"] for g in used}) >= 2:
-            entry["l0"] = fit_order([g["l0"] for g in used], [g["rms_T"] for g in used])
-            if group[0]["solver"] == "mps":
-                entry["N"] = fit_order([g["particles"] for g in used], [g["rms_T"] for g in used])
-        if group[0]["solver"] == "mps":
-            used_at = [g for g in group if g.get("resolved_at_particles", False)]
-            entry["used_at_particles"] = [g["run"] for g in used_at]
-            entry["left_out_at_particles"] = [
-                g["run"] for g in group if not g.get("resolved_at_particles", False)
-            ]
-            if len({g["l0"] for g in used_at}) >= 2:
-                errors = [g["rms_T_at_particles"] for g in used_at]
-                entry["l0_at_particles"] = fit_order([g["l0"] for g in used_at], errors)
-                entry["N_at_particles"] = fit_order([g["particles"] for g in used_at], errors)
+        mps = group[0]["solver"] == "mps"
+        entry: dict[str, Any] = {}
+        # Grid runs have the METHOD error only; MPS runs also the at-particles error.
+        for error, resolved, suffix in ORDER_MEASURES if mps else ORDER_MEASURES[:1]:
+            used = [g for g in group if g.get(resolved, False)]
+            entry[f"used{suffix}"] = [g["run"] for g in used]
+            entry[f"left_out{suffix}"] = [g["run"] for g in group if not g.get(resolved, False)]
+            if len({g["l0"] for g in used}) >= 2:
+                errors = [g[error] for g in used]
+                entry[f"l0{suffix}"] = fit_order([g["l0"] for g in used], errors)
+                if mps:
+                    entry[f"N{suffix}"] = fit_order([g["particles"] for g in used], errors)
         out[key] = entry
     return out
 

@@ -327,12 +327,6 @@ def pair_differences(
 
 
 # The two errors an order is fitted on: (error key, resolved key, suffix of the entry's keys).
-ORDER_MEASURES = (
-    ("rms_T", "resolved", ""),
-    ("rms_T_at_particles", "resolved_at_particles", "_at_particles"),
-)
-
-
 def variant_orders(
     rows: list[dict[str, Any]], times: tuple[float, ...]
 ) -> dict[tuple[str, float], dict[str, Any]]:
@@ -350,7 +344,7 @@ def variant_orders(
                 groups.setdefault(r["variant"], []).append(r)
         for name, group in groups.items():
             entry: dict[str, Any] = {}
-            for error, resolved, suffix in ORDER_MEASURES:
+            for error, resolved, suffix in conv.ORDER_MEASURES:
                 used = [g for g in group if g.get(resolved, False)]
                 entry[f"used{suffix}"] = [g["particles"] for g in used]
                 entry[f"left_out{suffix}"] = [
