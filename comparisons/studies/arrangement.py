@@ -43,6 +43,16 @@ class StudyResult:
     numbers: dict[str, Any] = field(default_factory=dict)
 
 
+def study_start(
+    command: str, quick: bool, out_dir: Path, store: RunStore | None
+) -> tuple[RunStore, str]:
+    """Every study's start: the run store (a new one unless given), `out_dir` made, and the
+    command that regenerates the study (`command` plus its quick flag)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    quick_flag = " QUICK=1" if command.startswith("make ") else " --quick"
+    return store or RunStore(), command + (quick_flag if quick else "")
+
+
 @dataclass(frozen=True)
 class ArrangementPlan:
     particles: int
@@ -230,9 +240,7 @@ def run_study(
     store: RunStore | None = None,
 ) -> StudyResult:
     p = plan(quick)
-    store = store or RunStore()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    command = "make compare" + (" QUICK=1" if quick else "")
+    store, command = study_start("make compare", quick, out_dir, store)
     scene = study_scene(p.output_step)
     a_name, a_note = arrangement_a()
     labels = {"(a)": f"(a) {a_name}", "(b)": "(b) lattice"}

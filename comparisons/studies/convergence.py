@@ -49,6 +49,7 @@ from comparisons.studies.arrangement import (
     _write_csv,
     converged_reference,
     study_scene,
+    study_start,
 )
 from mps.io import read_run
 from mps.scene import Scene
@@ -609,9 +610,7 @@ def run_study(
 ) -> StudyResult:
     started = time.perf_counter()
     p = plan(quick)
-    store = store or RunStore()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    command = "mpsbench study convergence" + (" --quick" if quick else "")
+    store, command = study_start("mpsbench study convergence", quick, out_dir, store)
     scene = study_scene(p.output_step)
     data = collect(convergence_runs(p, scene), p, store, scheduler, progress)
     figures = [

@@ -31,7 +31,7 @@ from comparisons import metrics
 from comparisons.executor import outcomes, run_specs
 from comparisons.plots import style_unit_panel
 from comparisons.store import RunSpec, RunStore
-from comparisons.studies.arrangement import StudyResult, _write_csv
+from comparisons.studies.arrangement import StudyResult, _write_csv, study_start
 from mps.io import KIND_FLUID, read_run
 from mps.scene import Scene, load_scene
 
@@ -338,9 +338,7 @@ def run_study(
     store: RunStore | None = None,
 ) -> StudyResult:
     p = plan(quick)
-    store = store or RunStore()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    command = "mpsbench study heavy_layer" + (" --quick" if quick else "")
+    store, command = study_start("mpsbench study heavy_layer", quick, out_dir, store)
     specs = study_specs(p)
     paths = dict(
         zip(

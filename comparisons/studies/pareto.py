@@ -22,7 +22,7 @@ import numpy as np
 
 from comparisons.store import RunStore
 from comparisons.studies import convergence as conv
-from comparisons.studies.arrangement import StudyResult, _write_csv, study_scene
+from comparisons.studies.arrangement import StudyResult, _write_csv, study_scene, study_start
 from mps.options import PPE_SOURCES
 
 ANSWER_TIME = 0.005  # the seed's end time: the error the Pareto chart uses
@@ -205,9 +205,7 @@ def run_study(
 ) -> StudyResult:
     started = time.perf_counter()
     p = conv.plan(quick)
-    store = store or RunStore()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    command = "mpsbench study pareto" + (" --quick" if quick else "")
+    store, command = study_start("mpsbench study pareto", quick, out_dir, store)
     scene = study_scene(p.output_step)
     runs = conv.convergence_runs(p, scene)
     if not any(r.solver == "fipy" and r.grid == FIPY_GRID for r in runs):

@@ -34,7 +34,7 @@ import xarray as xr
 from comparisons.executor import is_failure
 from comparisons.store import RunStore
 from comparisons.studies import convergence as conv
-from comparisons.studies.arrangement import StudyResult, _write_csv
+from comparisons.studies.arrangement import StudyResult, _write_csv, study_start
 from mps.io import KIND_FLUID, read_run, scene_of
 from mps.scene import Scene, load_scene
 
@@ -297,9 +297,7 @@ def run_study(
     from reference.converged import load_converged_reference
 
     p = plan(quick)
-    store = store or RunStore()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    command = "mpsbench study stability" + (" --quick" if quick else "")
+    store, command = study_start("mpsbench study stability", quick, out_dir, store)
     stress = stress_runs(p)
     grid_refs = {s.reference.label: s.reference for s in stress if s.reference}
     bar_run = conv.mps_run(conv.study_scene(conv.OUTPUT_STEP), BAR_PARTICLES, "lattice")

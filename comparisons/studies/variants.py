@@ -35,7 +35,7 @@ from comparisons.executor import is_failure
 from comparisons.interpolate import particle_run_to_grid
 from comparisons.store import RunStore
 from comparisons.studies import convergence as conv
-from comparisons.studies.arrangement import StudyResult, _write_csv, study_scene
+from comparisons.studies.arrangement import StudyResult, _write_csv, study_scene, study_start
 from mps.io import read_run
 from mps.scene import Scene
 
@@ -874,9 +874,7 @@ def run_study(
     """The variants study (see the module docstring); `plan_override` is for tests."""
     started = time.perf_counter()
     p = plan_override or plan(quick)
-    store = store or RunStore()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    command = "mpsbench study variants" + (" --quick" if quick else "")
+    store, command = study_start("mpsbench study variants", quick, out_dir, store)
     data = collect(p, store, scheduler, progress)
     a_name, a_note = arrangement_of_a(p.pair_particles)
     figure = figure_variants(
