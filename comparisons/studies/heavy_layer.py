@@ -52,6 +52,8 @@ BENARD_REFERENCES = ("projection", "fipy", "pypde")  # all support free-slip wal
 VARIANT_OPTIONS = {"gradient": "corrected", "shifting": "fickian"}
 VARIANT_NAME = "corrected gradient + Fickian shifting"
 VARIANT_LABEL = "mps corrected+fickian heavy_layer"
+# The same variant's benard run: its steady Nu and vrms beside the seed's method's.
+VARIANT_BENARD_LABEL = "mps corrected+fickian benard"
 # End time of both scenes in this study (the seed gives none); chosen from the runs, see
 # END_TIME_REASON, which the report prints.
 END_TIME = 0.6
@@ -107,6 +109,9 @@ def study_specs(p: HeavyPlan) -> dict[str, RunSpec]:
         specs[f"fipy {name}"] = RunSpec("fipy", scene, {"grid": p.grid}, label=f"fipy {name}")
     specs[VARIANT_LABEL] = mps_spec(
         scenes["heavy_layer"], p.particles, VARIANT_LABEL, VARIANT_OPTIONS
+    )
+    specs[VARIANT_BENARD_LABEL] = mps_spec(
+        scenes["benard"], p.particles, VARIANT_BENARD_LABEL, VARIANT_OPTIONS
     )
     for solver in BENARD_REFERENCES:
         if solver != "fipy":
@@ -218,7 +223,7 @@ def figure_kinetic_energy(
     for ax, solver in zip(axes, ("mps", "fipy")):
         curves = [(f"{solver} benard", "--"), (f"{solver} heavy_layer", "-")]
         if solver == "mps":
-            curves.append((VARIANT_LABEL, "-"))
+            curves += [(VARIANT_BENARD_LABEL, "--"), (VARIANT_LABEL, "-")]
         for label, style in curves:
             if label not in series:
                 continue
@@ -380,7 +385,7 @@ def run_study(
         for i, (t, v, pr) in enumerate(found)
     ]
     steady_rows = []
-    for solver in ("mps",) + BENARD_REFERENCES:
+    for solver in ("mps", VARIANT_BENARD_LABEL.removesuffix(" benard")) + BENARD_REFERENCES:
         ds = runs.get(f"{solver} benard")
         if ds is not None:
             steady_rows.append({"solver": solver, **steady_values(ds), "wall_time": wall_time(ds)})
@@ -465,6 +470,21 @@ def _maxima_text(found: list[tuple[float, float, float]]) -> str:
     return ", ".join(f"t = {t:.3f} (KE {v:.4g})" for t, v, _ in found)
 
 
+def steady_table_rows(rows: list[dict[str, Any]]) -> list[str]:
+    """The steady Benard table's rows; differences are relative to the mean of the
+    BENARD_REFERENCES rows (nan without them)."""
+    ref_rows = [r for r in rows if r["solver"] in BENARD_REFERENCES]
+    ref_nu = float(np.mean([r["nusselt_bottom"] for r in ref_rows])) if ref_rows else math.nan
+    ref_vrms = float(np.mean([r["vrms"] for r in ref_rows])) if ref_rows else math.nan
+    return [
+        f"| {r['solver']} | {r['nusselt_bottom']:.4g} | {r['nusselt_top']:.4g} "
+        f"| {r['vrms']:.4g} | {r['nusselt_bottom_spread']:.1e} / {r['vrms_spread']:.1e} "
+        f"| {(r['nusselt_bottom'] - ref_nu) / ref_nu:+.1%} "
+        f"| {(r['vrms'] - ref_vrms) / ref_vrms:+.1%} | {r['wall_time']:.1f} |"
+        for r in rows
+    ]
+
+
 def _markdown(numbers: dict[str, Any], command: str) -> str:
     p = numbers["plan"]
     mx = numbers["maxima"]
@@ -490,6 +510,7 @@ def _markdown(numbers: dict[str, Any], command: str) -> str:
     for label in (
         "mps benard",
         "mps heavy_layer",
+        VARIANT_BENARD_LABEL,
         VARIANT_LABEL,
         "fipy benard",
         "fipy heavy_layer",
@@ -533,24 +554,14 @@ def _markdown(numbers: dict[str, Any], command: str) -> str:
         "![Snapshots](fig_heavy_snapshots.png)",
         "",
         f"Benard at steady state (means over the last {STEADY_WINDOW:g} of the run; spread = "
-        "(max - min) / mean over that window; differences relative to MPS):",
+        "(max - min) / mean over that window; differences relative to the mean of the "
+        f"references ({', '.join(BENARD_REFERENCES)}) at {p.grid} x {p.grid}):",
         "",
-        "| solver | Nu bottom | Nu top | vrms | spread Nu / vrms | Nu diff vs MPS | "
-        "vrms diff vs MPS | wall s |",
+        "| solver | Nu bottom | Nu top | vrms | spread Nu / vrms | Nu bottom diff | "
+        "vrms diff | wall s |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    rows = numbers["steady"]
-    mps_row = next((r for r in rows if r["solver"] == "mps"), None)
-    for r in rows:
-        dnu = dv = ""
-        if mps_row is not None and r is not mps_row:
-            dnu = f"{(mps_row['nusselt_bottom'] - r['nusselt_bottom']) / r['nusselt_bottom']:+.1%}"
-            dv = f"{(mps_row['vrms'] - r['vrms']) / r['vrms']:+.1%}"
-        lines.append(
-            f"| {r['solver']} | {r['nusselt_bottom']:.4g} | {r['nusselt_top']:.4g} "
-            f"| {r['vrms']:.4g} | {r['nusselt_bottom_spread']:.1e} / {r['vrms_spread']:.1e} "
-            f"| {dnu} | {dv} | {r['wall_time']:.1f} |"
-        )
+    lines += steady_table_rows(numbers["steady"])
     lines += ["", "Wall time of every run (s):", ""]
     lines += [f"- {label}: {w:.1f}" for label, w in numbers["wall_times"].items()]
     if numbers["failed"]:

@@ -398,3 +398,36 @@ def test_convergence_and_pareto_plans_build_valid_specs(quick):
     assert not any(r.arrangement == "relaxed" and r.particles in missing for r in runs)
     series = {(r.arrangement, r.particles) for r in runs if r.variant == conv.SERIES_VARIANT}
     assert series == {(a, n) for a in ("lattice", "jitter") for n in p.series_variant_counts}
+
+
+def test_steady_benard_rows_differ_from_the_references_mean():
+    from comparisons.studies import heavy_layer
+
+    def row(solver, nu, vrms):
+        return {
+            "solver": solver,
+            "nusselt_bottom": nu,
+            "nusselt_top": -nu,
+            "vrms": vrms,
+            "nusselt_bottom_spread": 0.0,
+            "vrms_spread": 0.0,
+            "wall_time": 1.0,
+        }
+
+    # references' mean: Nu 4.5, vrms 40; MPS +10 % and -5 %
+    rows = [row("mps", 4.95, 38.0), row("projection", 4.0, 39.0), row("fipy", 5.0, 41.0)]
+    rows.append(row("pypde", 4.5, 40.0))
+    lines = heavy_layer.steady_table_rows(rows)
+    assert lines[0].split("|")[6:8] == [" +10.0% ", " -5.0% "]
+    assert lines[1].split("|")[6:8] == [" -11.1% ", " -2.5% "]
+
+
+def test_heavy_layer_study_runs_the_variant_on_both_scenes():
+    from comparisons.studies import heavy_layer
+
+    specs = heavy_layer.study_specs(heavy_layer.plan(quick=True))
+    for label in (heavy_layer.VARIANT_LABEL, heavy_layer.VARIANT_BENARD_LABEL):
+        assert specs[label].options["gradient"] == "corrected"
+        assert specs[label].options["shifting"] == "fickian"
+    assert specs[heavy_layer.VARIANT_BENARD_LABEL].scene_name == "benard"
+    assert specs["mps benard"].options["gradient"] == "min-reference"
