@@ -32,7 +32,7 @@ from comparisons.executor import outcomes, run_specs
 from comparisons.plots import style_unit_panel
 from comparisons.store import RunSpec, RunStore
 from comparisons.studies.arrangement import StudyResult, _write_csv, study_start
-from mps.io import KIND_FLUID, read_run
+from mps.io import KIND_FLUID, read_run, scene_of
 from mps.scene import Scene, load_scene
 
 # The heavy layer's initial top (the scene's region y < 0.1).
@@ -184,19 +184,57 @@ def particle_composition_check(ds: xr.Dataset) -> dict[str, Any]:
 
 
 def steady_values(ds: xr.Dataset, window: float = STEADY_WINDOW) -> dict[str, float]:
-    """Means over the last `window` of Nu (bottom, top) and vrms, and their relative spread."""
+    """Means over the last `window` of Nu (bottom, top) and vrms, and their relative spread.
+
+    Grid runs: every quantity from the diagnostics series. Particle runs: vrms and kinetic
+    energy from the diagnostics (at regular steps, see mps.relaxed.regular_samples); Nu
+    from the snapshots in the window by metrics.particle_wall_nusselt, whose along-wall
+    modes keep the particles' uneven spacing out of the wall mean. The run's own one-fit
+    diagnostic is kept as nusselt_<wall>_diagnostic: on the shifted corrected+fickian
+    arrangement it read 5.15 where the snapshot fit reads 4.86 (benard N = 2,500, t = 0.5,
+    2026-12-15).
+    """
     from mps.relaxed import regular_samples
 
     t = ds["t_diag"].values
     last = t >= t[-1] - window * (1.0 - 1e-9)
-    if ds.attrs.get("layout") == "particles" or "particle" in ds.dims:
+    particles = ds.attrs.get("layout") == "particles" or "particle" in ds.dims
+    if particles:
         last &= regular_samples(ds)
+    series = {
+        name: ds[name].values[last]
+        for name in ("nusselt_bottom", "nusselt_top", "vrms", "kinetic_energy")
+        if name in ds
+    }
+    if particles:
+        scene = scene_of(ds)
+        l0 = float(ds.attrs["mps_l0"])
+        times = ds["time"].values
+        snapshots = np.flatnonzero(times >= times[-1] - window * (1.0 - 1e-9))
+        fluid = ds["kind"].values == KIND_FLUID
+        for wall in ("bottom", "top"):
+            name = f"nusselt_{wall}"
+            if name not in series:
+                continue
+            series[f"{name}_diagnostic"] = series[name]
+            series[name] = np.array(
+                [
+                    metrics.particle_wall_nusselt(
+                        ds["x"].values[k, fluid],
+                        ds["y"].values[k, fluid],
+                        ds["T"].values[k, fluid],
+                        scene,
+                        wall,
+                        l0,
+                    )
+                    for k in snapshots
+                ]
+            )
     out: dict[str, float] = {}
     for name in ("nusselt_bottom", "nusselt_top", "vrms", "kinetic_energy"):
-        if name not in ds:
+        if name not in series:
             out[name] = math.nan
-            continue
-        values = ds[name].values[last]
+    for name, values in series.items():
         mean = float(np.mean(values))
         out[name] = mean
         out[f"{name}_spread"] = float((values.max() - values.min()) / abs(mean))

@@ -231,3 +231,59 @@ def test_mismatch_over_time_equals_the_interpolation_error_for_an_exact_field():
     coarse = mismatch_over_time(particles, reference, "linear", grid_n=20)
     assert coarse.attrs["comparison"] == "block average 2 x 2"
     assert coarse.attrs["grid"] == "20 x 20"
+
+
+# --------------------------------------------------------------------------- particle wall Nu
+
+BENARD = load_scene("benard")
+
+
+def _near_wall_field(x, y):
+    """T = 1 - g(x) y + c(x) y^2 near the bottom wall (T_w = 1): wall mean of -dT/dy = 4.5."""
+    g = 4.5 + 3.0 * np.cos(np.pi * x) + 1.0 * np.cos(2.0 * np.pi * x)
+    c = 2.0 + 1.5 * np.cos(np.pi * x)
+    return 1.0 - g * y + c * y * y
+
+
+def _uneven_particles(rng, n_side=50):
+    """Particles of a 1/n_side lattice, crowded toward x = 0 near the bottom (x -> x^1.5)
+    and jittered by 0.2 l0: the uneven spacing of a shifted run near a wall."""
+    l0 = 1.0 / n_side
+    c = (np.arange(n_side) + 0.5) * l0
+    x, y = (a.ravel() for a in np.meshgrid(c, c))
+    x = x**1.5
+    x = np.clip(x + rng.uniform(-0.2, 0.2, x.size) * l0, 1e-6, 1.0 - 1e-6)
+    y = np.clip(y + rng.uniform(-0.2, 0.2, y.size) * l0, 1e-6, 1.0 - 1e-6)
+    return x, y, l0
+
+
+def test_particle_wall_nusselt_recovers_the_wall_mean_on_uneven_particles(rng):
+    from comparisons.metrics import particle_wall_nusselt
+
+    x, y, l0 = _uneven_particles(rng)
+    T = _near_wall_field(x, y)
+    # exact: the field lies in the fit's space once it has the modes k = 0, 1, 2
+    assert particle_wall_nusselt(x, y, T, BENARD, "bottom", l0) == pytest.approx(4.5, abs=1e-10)
+    # one fit over the wall weights each part of it by its particles: biased by 5 %
+    one_fit = particle_wall_nusselt(x, y, T, BENARD, "bottom", l0, modes=0)
+    assert abs(one_fit - 4.5) > 0.1  # measured 4.729 (the rng fixture's seed)
+
+
+def test_particle_wall_nusselt_other_walls_and_signs(rng):
+    from comparisons.metrics import particle_wall_nusselt
+
+    x, y, l0 = _uneven_particles(rng)
+    # conduction T = 1 - y: heat enters at the bottom (+1) and leaves at the top (-1)
+    T = 1.0 - y
+    assert particle_wall_nusselt(x, y, T, BENARD, "bottom", l0) == pytest.approx(1.0, abs=1e-10)
+    assert particle_wall_nusselt(x, y, T, BENARD, "top", l0) == pytest.approx(-1.0, abs=1e-10)
+
+
+def test_particle_wall_nusselt_bad_input(rng):
+    from comparisons.metrics import MetricError, particle_wall_nusselt
+
+    x, y, l0 = _uneven_particles(rng)
+    with pytest.raises(MetricError, match=r"wall = 'left': not a fixed-temperature wall; allowed"):
+        particle_wall_nusselt(x, y, 1.0 - y, BENARD, "left", l0)
+    with pytest.raises(MetricError, match="particles within 2 l0 of the bottom wall for"):
+        particle_wall_nusselt(x, y, 1.0 - y, BENARD, "bottom", l0, modes=60)
