@@ -11,8 +11,9 @@ arrangement, `mps.relaxed`) and with the FiPy reference side by side:
 - how far FiPy's composition field spreads (area with 0.05 < C < 0.95, max C),
   against MPS, whose C can only be 0 or 1;
 - snapshots of T and C;
-- benard at steady state: Nu and vrms from MPS against every reference that
-  supports free-slip walls (projection, fipy, pypde), with the differences.
+- benard at steady state: Nu and vrms from MPS (the seed's method and the
+  corrected+fickian variant) against every reference that supports free-slip walls
+  (projection, fipy, pypde), with the differences from their mean.
 
 Every number comes from stored run files.
 """
@@ -518,9 +519,15 @@ def steady_table_rows(rows: list[dict[str, Any]]) -> list[str]:
         f"| {r['solver']} | {r['nusselt_bottom']:.4g} | {r['nusselt_top']:.4g} "
         f"| {r['vrms']:.4g} | {r['nusselt_bottom_spread']:.1e} / {r['vrms_spread']:.1e} "
         f"| {(r['nusselt_bottom'] - ref_nu) / ref_nu:+.1%} "
-        f"| {(r['vrms'] - ref_vrms) / ref_vrms:+.1%} | {r['wall_time']:.1f} |"
+        f"| {(r['vrms'] - ref_vrms) / ref_vrms:+.1%} | {r['wall_time']:.1f} "
+        f"| {_one_fit_text(r)} |"
         for r in rows
     ]
+
+
+def _one_fit_text(row: dict[str, Any]) -> str:
+    value = row.get("nusselt_bottom_diagnostic")
+    return "" if value is None or not math.isfinite(value) else f"{value:.4g}"
 
 
 def _markdown(numbers: dict[str, Any], command: str) -> str:
@@ -593,11 +600,16 @@ def _markdown(numbers: dict[str, Any], command: str) -> str:
         "",
         f"Benard at steady state (means over the last {STEADY_WINDOW:g} of the run; spread = "
         "(max - min) / mean over that window; differences relative to the mean of the "
-        f"references ({', '.join(BENARD_REFERENCES)}) at {p.grid} x {p.grid}):",
+        f"references ({', '.join(BENARD_REFERENCES)}) at {p.grid} x {p.grid}). MPS Nu is "
+        "fitted at each snapshot in the window to the particles within 2 l0 of the wall with "
+        "modes along it (`comparisons.metrics.particle_wall_nusselt`); the run's own "
+        "diagnostic fits one profile to the whole wall, which weights each part of the wall "
+        "by the particles near it (last column: biased where shifting leaves them unevenly "
+        "spaced; the grid references' Nu is their one-sided wall gradient):",
         "",
         "| solver | Nu bottom | Nu top | vrms | spread Nu / vrms | Nu bottom diff | "
-        "vrms diff | wall s |",
-        "|---|---|---|---|---|---|---|---|",
+        "vrms diff | wall s | MPS one-fit Nu bottom |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     lines += steady_table_rows(numbers["steady"])
     lines += ["", "Wall time of every run (s):", ""]

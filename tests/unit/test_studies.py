@@ -417,9 +417,11 @@ def test_steady_benard_rows_differ_from_the_references_mean():
     # references' mean: Nu 4.5, vrms 40; MPS +10 % and -5 %
     rows = [row("mps", 4.95, 38.0), row("projection", 4.0, 39.0), row("fipy", 5.0, 41.0)]
     rows.append(row("pypde", 4.5, 40.0))
+    rows[0]["nusselt_bottom_diagnostic"] = 5.25
     lines = heavy_layer.steady_table_rows(rows)
     assert lines[0].split("|")[6:8] == [" +10.0% ", " -5.0% "]
     assert lines[1].split("|")[6:8] == [" -11.1% ", " -2.5% "]
+    assert lines[0].split("|")[9] == " 5.25 " and lines[1].split("|")[9] == "  "
 
 
 def test_heavy_layer_study_runs_the_variant_on_both_scenes():
