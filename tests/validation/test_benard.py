@@ -51,11 +51,24 @@ REFERENCE_GRID = 64
 # (pypde); vrms 42.784, 42.812, 42.810.
 MEASURED_REFERENCE_SPREAD = {"nusselt_bottom": 0.0045, "vrms": 0.00065}
 # The MPS methods of the N-trend test: the seed's, and the variant that converges on hot_blob
-# (order 1.86 at the particles, reports/README.md).
+# (order 1.86 at the particles, reports/README.md). Measured 2026-12-15 (this test, from a
+# lattice, means over t = 0.4-0.5; references' mean Nu bottom 4.8968, vrms 42.7994):
+# - corrected+fickian: Nu bottom 4.9363 (+0.81 %) at N = 2,500 and 4.9137 (+0.35 %) at
+#   10,000; vrms 42.21 (-1.37 %) and 42.51 (-0.67 %); Nu top -5.034 and -4.906. Passes:
+#   both errors halve (62 min for the test, the 10,000 run on one core).
+# - seed: Nu bottom 4.8859 (-0.22 %) and 4.6893 (-4.24 %); vrms 39.15 (-8.52 %) and 39.79
+#   (-7.03 %); Nu top -4.732 and -4.596. Nu moves away: the seed's method does not
+#   converge here, as on hot_blob (order -0.07). 50 min.
 METHODS = {
     "seed": {},
     "corrected+fickian": {"gradient": "corrected", "shifting": "fickian"},
 }
+SEED_FAILS = pytest.mark.xfail(
+    raises=AssertionError,
+    strict=True,
+    reason="measured 2026-12-15: Nu bottom moves away from the references (-0.22 % at "
+    "N = 2,500, -4.24 % at 10,000) while vrms moves toward them (-8.5 %, -7.0 %); see METHODS",
+)
 
 
 def _benard(end_time: float = STEADY_END):
@@ -97,7 +110,9 @@ def test_references_agree_on_steady_benard(reference_steady):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("method", list(METHODS))
+@pytest.mark.parametrize(
+    "method", [pytest.param("seed", marks=SEED_FAILS), pytest.param("corrected+fickian")]
+)
 def test_mps_steady_benard_moves_toward_the_references_with_N(reference_steady, method):
     """MPS from a lattice at N = 2,500 and 10,000 against the references' mean: at 10,000
     both Nu bottom and vrms are closer than at 2,500 (the issue's convergence requirement)."""
