@@ -108,6 +108,21 @@ def study_answers(sections: list[StudyResult]) -> str:
             "- **Does MPS show the seed's sudden kinetic-energy maxima (Fig. 3)?** Maxima found "
             f"(first one included): {counts_text}."
         )
+    if heavy.get("steady"):
+        from comparisons.studies.heavy_layer import BENARD_REFERENCES, steady_differences
+
+        mps_rows = [
+            f"{solver}: Nu {dnu:+.1%}, vrms {dv:+.1%}"
+            for solver, (dnu, dv) in steady_differences(heavy["steady"]).items()
+            if solver not in BENARD_REFERENCES
+        ]
+        if mps_rows:
+            lines.append(
+                "- **Steady Benard against the references (their mean; N = "
+                f"{heavy['plan'].particles}, arrangement (a))?** " + "; ".join(mps_rows) + ". "
+                "From a lattice at N = 2,500 and 10,000, corrected+fickian moves toward them and "
+                "the seed's method's Nu moves away (tests/validation/test_benard.py, slow)."
+            )
     pareto = by_name.get("pareto", {})
     if pareto.get("front"):
         lines.append(

@@ -509,18 +509,29 @@ def _maxima_text(found: list[tuple[float, float, float]]) -> str:
     return ", ".join(f"t = {t:.3f} (KE {v:.4g})" for t, v, _ in found)
 
 
-def steady_table_rows(rows: list[dict[str, Any]]) -> list[str]:
-    """The steady Benard table's rows; differences are relative to the mean of the
-    BENARD_REFERENCES rows (nan without them)."""
+def steady_differences(rows: list[dict[str, Any]]) -> dict[str, tuple[float, float]]:
+    """Each steady row's (Nu bottom, vrms) relative difference from the mean of the
+    BENARD_REFERENCES rows (nan without them), by solver."""
     ref_rows = [r for r in rows if r["solver"] in BENARD_REFERENCES]
     ref_nu = float(np.mean([r["nusselt_bottom"] for r in ref_rows])) if ref_rows else math.nan
     ref_vrms = float(np.mean([r["vrms"] for r in ref_rows])) if ref_rows else math.nan
+    return {
+        r["solver"]: (
+            (r["nusselt_bottom"] - ref_nu) / ref_nu,
+            (r["vrms"] - ref_vrms) / ref_vrms,
+        )
+        for r in rows
+    }
+
+
+def steady_table_rows(rows: list[dict[str, Any]]) -> list[str]:
+    """The steady Benard table's rows, with `steady_differences`."""
+    differences = steady_differences(rows)
     return [
         f"| {r['solver']} | {r['nusselt_bottom']:.4g} | {r['nusselt_top']:.4g} "
         f"| {r['vrms']:.4g} | {r['nusselt_bottom_spread']:.1e} / {r['vrms_spread']:.1e} "
-        f"| {(r['nusselt_bottom'] - ref_nu) / ref_nu:+.1%} "
-        f"| {(r['vrms'] - ref_vrms) / ref_vrms:+.1%} | {r['wall_time']:.1f} "
-        f"| {_one_fit_text(r)} |"
+        f"| {differences[r['solver']][0]:+.1%} | {differences[r['solver']][1]:+.1%} "
+        f"| {r['wall_time']:.1f} | {_one_fit_text(r)} |"
         for r in rows
     ]
 

@@ -433,3 +433,17 @@ def test_heavy_layer_study_runs_the_variant_on_both_scenes():
         assert specs[label].options["shifting"] == "fickian"
     assert specs[heavy_layer.VARIANT_BENARD_LABEL].scene_name == "benard"
     assert specs["mps benard"].options["gradient"] == "min-reference"
+
+
+def test_the_report_answers_the_steady_benard_differences():
+    from comparisons.report import study_answers
+    from comparisons.studies import heavy_layer
+    from comparisons.studies.arrangement import StudyResult
+
+    def row(solver, nu, vrms):
+        return {"solver": solver, "nusselt_bottom": nu, "vrms": vrms}
+
+    steady = [row("mps", 4.4, 36.0), row("projection", 4.0, 40.0), row("fipy", 4.0, 40.0)]
+    numbers = {"plan": heavy_layer.plan(quick=True), "steady": steady}
+    text = study_answers([StudyResult("heavy_layer", "", numbers=numbers)])
+    assert "(their mean; N = 2500, arrangement (a))?** mps: Nu +10.0%, vrms -10.0%." in text
