@@ -59,6 +59,10 @@ MEASURED_REFERENCE_SPREAD = {"nusselt_bottom": 0.0045, "vrms": 0.00065}
 # - seed: Nu bottom 4.8859 (-0.22 %) and 4.6893 (-4.24 %); vrms 39.15 (-8.52 %) and 39.79
 #   (-7.03 %); Nu top -4.732 and -4.596. Nu moves away: the seed's method does not
 #   converge here, as on hot_blob (order -0.07). 50 min.
+# At N = 4,900 (same scene, outside the test): corrected+fickian Nu bottom 4.9131 (+0.33 %),
+# vrms 42.42 (-0.90 %); seed 4.7412 (-3.18 %), 39.52 (-7.67 %). corrected+fickian's Nu is
+# flat from 4,900 to 10,000 at the floor of this comparison: the 64 x 64 references' mean
+# is 0.55 % above their 128 x 128 value (4.870).
 METHODS = {
     "seed": {},
     "corrected+fickian": {"gradient": "corrected", "shifting": "fickian"},
