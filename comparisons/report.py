@@ -120,8 +120,9 @@ def study_answers(sections: list[StudyResult]) -> str:
             lines.append(
                 "- **Steady Benard against the references (their mean; N = "
                 f"{heavy['plan'].particles}, arrangement (a))?** " + "; ".join(mps_rows) + ". "
-                "From a lattice at N = 2,500 and 10,000, corrected+fickian moves toward them and "
-                "the seed's method's Nu moves away (tests/validation/test_benard.py, slow)."
+                "Whether MPS moves toward them from N = 2,500 to 10,000 is the slow test "
+                "tests/validation/test_benard.py (not run by this report; its measured values "
+                "are written in that file)."
             )
     pareto = by_name.get("pareto", {})
     if pareto.get("front"):

@@ -52,9 +52,10 @@ BENARD_REFERENCES = ("projection", "fipy", "pypde")  # all support free-slip wal
 # test_mps_variants.py): the corrected gradient with Fickian shifting.
 VARIANT_OPTIONS = {"gradient": "corrected", "shifting": "fickian"}
 VARIANT_NAME = "corrected gradient + Fickian shifting"
-VARIANT_LABEL = "mps corrected+fickian heavy_layer"
+VARIANT_SOLVER = "mps corrected+fickian"  # its name in the steady table
+VARIANT_LABEL = f"{VARIANT_SOLVER} heavy_layer"
 # The same variant's benard run: its steady Nu and vrms beside the seed's method's.
-VARIANT_BENARD_LABEL = "mps corrected+fickian benard"
+VARIANT_BENARD_LABEL = f"{VARIANT_SOLVER} benard"
 # End time of both scenes in this study (the seed gives none); chosen from the runs, see
 # END_TIME_REASON, which the report prints.
 END_TIME = 0.6
@@ -213,6 +214,8 @@ def steady_values(ds: xr.Dataset, window: float = STEADY_WINDOW) -> dict[str, fl
         times = ds["time"].values
         snapshots = np.flatnonzero(times >= times[-1] - window * (1.0 - 1e-9))
         fluid = ds["kind"].values == KIND_FLUID
+        # read once: .values of a file-backed variable reads the whole array each time
+        x, y, T = (ds[name].values[snapshots][:, fluid] for name in ("x", "y", "T"))
         for wall in ("bottom", "top"):
             name = f"nusselt_{wall}"
             if name not in series:
@@ -220,15 +223,8 @@ def steady_values(ds: xr.Dataset, window: float = STEADY_WINDOW) -> dict[str, fl
             series[f"{name}_diagnostic"] = series[name]
             series[name] = np.array(
                 [
-                    metrics.particle_wall_nusselt(
-                        ds["x"].values[k, fluid],
-                        ds["y"].values[k, fluid],
-                        ds["T"].values[k, fluid],
-                        scene,
-                        wall,
-                        l0,
-                    )
-                    for k in snapshots
+                    metrics.particle_wall_nusselt(x[k], y[k], T[k], scene, wall, l0)
+                    for k in range(snapshots.size)
                 ]
             )
     out: dict[str, float] = {}
@@ -424,7 +420,7 @@ def run_study(
         for i, (t, v, pr) in enumerate(found)
     ]
     steady_rows = []
-    for solver in ("mps", VARIANT_BENARD_LABEL.removesuffix(" benard")) + BENARD_REFERENCES:
+    for solver in ("mps", VARIANT_SOLVER) + BENARD_REFERENCES:
         ds = runs.get(f"{solver} benard")
         if ds is not None:
             steady_rows.append({"solver": solver, **steady_values(ds), "wall_time": wall_time(ds)})
