@@ -1,11 +1,15 @@
-"""A content-addressed store of run files (issue 7, must 4; issue 6, must 4).
+"""A content-addressed store of run files: a run is computed once and reused while valid.
 
 A run is identified by its key: the SHA-256 of the scene (canonical TOML), the
-options (JSON, sorted keys), the solver name and the hash of that solver's
-source code (`mps.provenance.solver_code_hash`). The key is written into the
-run file (attribute ``run_key``); a file whose key does not match, e.g. after
-the solver's code changed, is never reused. A failed run leaves a small JSON
-record (``<file>.failed.json``) with the error text instead of a run file.
+options (JSON, sorted keys), the solver name and the hash of the code that
+computes that solver's runs (`code_hash_of`: `mps.provenance.code_hash` of the
+solver's entry modules, i.e. the content of their import closure and the data it
+loads). Editing code outside that closure (the command line, a benchmark, a
+study, the progress bar) or moving a file without changing the closure's content
+keeps every stored run valid. The key is written into the run file (attribute
+``run_key``); a file whose key does not match, e.g. after the solver's code
+changed, is never reused. A failed run leaves a small JSON record
+(``<file>.failed.json``) with the error text instead of a run file.
 """
 
 from __future__ import annotations
@@ -21,8 +25,8 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from mps import provenance
 from mps.io import atomic_write_text, read_run
-from mps.provenance import solver_code_hash
 from mps.scene import Scene, loads_scene
 
 DEFAULT_ROOT = Path(__file__).resolve().parent.parent / "runs"
@@ -149,7 +153,19 @@ def canonical_options(solver: str, options: Mapping[str, Any]) -> str:
     return options_json(full)
 
 
-def run_key(spec: RunSpec, code_hash: Callable[[str], str] = solver_code_hash) -> str:
+def entry_modules(solver: str) -> tuple[str, ...]:
+    """The modules whose import closure computes `solver`'s runs (the one place the store
+    learns them). Built-in solvers have their own; any other name (a solver registered at
+    run time) gets all built-in entry modules (see mps.provenance.solver_entry_modules)."""
+    return provenance.solver_entry_modules(solver)
+
+
+def code_hash_of(solver: str) -> str:
+    """The code hash in `solver`'s run keys: mps.provenance.code_hash of its entry modules."""
+    return provenance.code_hash(entry_modules(solver))
+
+
+def run_key(spec: RunSpec, code_hash: Callable[[str], str] = code_hash_of) -> str:
     """SHA-256 of scene TOML, sorted options JSON, solver name and solver code hash."""
     digest = hashlib.sha256()
     options = canonical_options(spec.solver, spec.options)
@@ -170,7 +186,7 @@ class RunStore:
         self,
         root: str | Path = DEFAULT_ROOT,
         *,
-        code_hash: Callable[[str], str] = solver_code_hash,
+        code_hash: Callable[[str], str] = code_hash_of,
     ) -> None:
         self.root = Path(root)
         self.code_hash = code_hash

@@ -1,25 +1,78 @@
-"""Where a result came from: code version, solver-code hash, library versions, machine."""
+"""Where a result came from: code version, solver-code hash, library versions, machine.
+
+The code hash decides whether a stored run is still valid (comparisons.store puts it in
+every run key). It covers the code that can execute in a run: the static import closure of
+the solver's entry modules within the project packages (`module_closure`, less the modules
+in EXCLUDED_MODULES that cannot change a number), hashed by CONTENT (`code_hash`), plus the
+shipped data those modules load. What follows from that:
+
+- Editing a module outside the closure (the command line, a benchmark, a study, the
+  progress bar) never changes the hash.
+- Editing any module in the closure, or a shipped relaxed arrangement of a closure that
+  loads it, changes the hash.
+- Module names and paths are not hashed, only the multiset of module contents. Moving or
+  renaming a file changes nothing as long as no content in the closure changes: a file
+  outside the closure, or an entry module itself (its importers, the solver registry and
+  the executor, are outside the closure). Moving a module that the closure imports changes
+  the hash through its importers' edited import lines: their text changed, so the runs
+  they compute are rightly treated as new. (Two modules exchanging their whole contents
+  would go unnoticed; no real edit does that.)
+- A shipped data file is hashed with its name, since its loader finds it by name.
+
+The closure is found by reading source with `ast`; this module imports none of the
+modules it hashes (it sits at the bottom of mps and imports nothing from the project).
+"""
 
 from __future__ import annotations
 
+import ast
 import functools
 import hashlib
 import importlib.metadata
+import importlib.util
 import platform
 import subprocess
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 LIBRARIES = ("numpy", "scipy", "numba", "fipy", "py-pde", "xarray", "netCDF4", "pyamg")
 
-# The source packages whose code decides each solver's numbers. A change to any
-# file in them makes stored runs of that solver stale.
-SOLVER_SOURCES = {
-    "mps": ("mps",),
-    "projection": ("reference", "mps/scene.py"),
-    "fipy": ("reference", "mps/scene.py"),
-    "pypde": ("reference", "mps/scene.py"),
+# The packages whose modules can be in a code closure; imports of anything else (numpy,
+# scipy, ...) are libraries, recorded by version (`library_versions`), not hashed.
+PROJECT_PACKAGES = ("mps", "reference", "comparisons")
+
+# Modules left out of every closure (and not followed further) because their content
+# cannot change a run's numbers:
+# - mps.progress draws the tqdm bar of simulated time; solvers only call run_bar and
+#   advance_to on it, and nothing reads a value back from the bar.
+# - mps.timing accumulates wall and CPU seconds per phase of a step (perf_counter and
+#   process_time around a block); the seconds are written as wall_time_* attributes,
+#   which measure the machine, and never feed back into a computed field.
+# - mps.provenance (this module) records where a run came from (versions, machine) and
+#   computes the key itself; a change of how the key is computed changes keys anyway.
+EXCLUDED_MODULES = frozenset({"mps.progress", "mps.timing", "mps.provenance"})
+
+# Shipped package data that decides numbers, hashed by content in every closure that
+# contains the module that loads it: the relaxed arrangement(s) read by mps.relaxed
+# (through mps.arrangements for arrangement = "relaxed"). Given as (package, glob within
+# it). Built-in scene TOML is not here: the scene text is part of every run key already.
+PACKAGE_DATA = {"mps.relaxed": (("mps", "data/*.nc"),)}
+
+# The entry modules of each built-in solver: the modules whose import closure computes its
+# runs. The solver registry (comparisons.solvers) is the authority and passes its own entry
+# modules to the run store; this copy exists because mps cannot import comparisons, and
+# serves the solver_code_hash attribute that mps.io writes into every run file.
+SOLVER_ENTRY_MODULES = {
+    "mps": ("mps.run",),
+    "projection": ("reference.projection",),
+    "fipy": ("reference.fipy_solver",),
+    "pypde": ("reference.pypde_solver",),
 }
+
+
+class CodeClosureError(ValueError):
+    """An entry module of a code hash is not a module of the project packages."""
 
 
 @functools.cache
@@ -54,23 +107,204 @@ def library_versions() -> dict[str, str]:
     return versions
 
 
-@functools.cache
-def solver_code_hash(solver: str) -> str:
-    """SHA-256 over the source files that decide a solver's numbers."""
-    digest = hashlib.sha256()
-    for entry in SOLVER_SOURCES.get(solver.split(":")[0], ("mps", "reference")):
-        root = PACKAGE_ROOT / entry
-        # Code and shipped data (the relaxed arrangement) decide the numbers; scene TOML is in
-        # every run key already, so built-in scene files are not hashed here.
-        files = (
-            [root]
-            if root.is_file()
-            else sorted(f for f in root.rglob("*") if f.suffix in (".py", ".nc") and f.is_file())
+# --------------------------------------------------------------------------- code closure
+
+
+class _SourceTree:
+    """Where the project's modules' source files are, without importing any of them.
+
+    With `root`, the packages are root/mps, root/reference, root/comparisons (a copy of
+    the tree in a test). Without, each package is where Python would import it from
+    (its spec's search locations; finding a top-level spec does not import it).
+    """
+
+    def __init__(self, root: str | Path | None) -> None:
+        self.root = None if root is None else Path(root)
+
+    @functools.cached_property
+    def package_dirs(self) -> dict[str, tuple[Path, ...]]:
+        dirs = {}
+        for package in PROJECT_PACKAGES:
+            if self.root is not None:
+                dirs[package] = (self.root / package,)
+                continue
+            spec = importlib.util.find_spec(package)
+            locations = spec.submodule_search_locations if spec is not None else None
+            dirs[package] = tuple(Path(p) for p in locations or ())
+        return dirs
+
+    def source(self, module: str) -> Path | None:
+        """The source file of `module` (a .py file or a package's __init__.py), or None."""
+        top, *rest = module.split(".")
+        for base in self.package_dirs.get(top, ()):
+            path = base.joinpath(*rest)
+            for candidate in (path / "__init__.py", path.with_suffix(".py")):
+                if candidate.is_file():
+                    return candidate
+        return None
+
+    def is_package(self, module: str) -> bool:
+        path = self.source(module)
+        return path is not None and path.name == "__init__.py"
+
+    def package_dir(self, package: str) -> Path | None:
+        path = self.source(package)
+        return path.parent if path is not None and path.name == "__init__.py" else None
+
+
+def _is_project_module(name: str) -> bool:
+    return name.split(".")[0] in PROJECT_PACKAGES
+
+
+def _with_parents(module: str) -> list[str]:
+    """`module` and the packages Python imports before it: a.b.c -> a, a.b, a.b.c."""
+    parts = module.split(".")
+    return [".".join(parts[: i + 1]) for i in range(len(parts))]
+
+
+def _import_statements(statements: list[ast.stmt]) -> Iterator[ast.Import | ast.ImportFrom]:
+    """The import statements among `statements` and in every block nested in them (function
+    and class bodies, branches, loops, with and try blocks, match cases). An import is a
+    statement, so expressions need not be searched."""
+    for node in statements:
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            yield node
+            continue
+        for block in ("body", "orelse", "finalbody", "handlers", "cases"):
+            nested = getattr(node, block, None)
+            if isinstance(nested, list):
+                yield from _import_statements(nested)
+
+
+def _imported_modules(module: str, tree: _SourceTree) -> set[str]:
+    """The project modules that `module`'s source imports, anywhere in it (lazy imports in
+    functions count: they run during a run). Parent packages are included, since Python
+    runs them first; `from a import b` counts a.b when it is a submodule, else only a."""
+    path = tree.source(module)
+    syntax = ast.parse(path.read_bytes(), filename=str(path))
+    package = module if tree.is_package(module) else module.rpartition(".")[0]
+    found: set[str] = set()
+    for node in _import_statements(syntax.body):
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        else:
+            if node.level:
+                parts = package.split(".")
+                base_parts = parts[: len(parts) - (node.level - 1)]
+                base = ".".join(base_parts + ([node.module] if node.module else []))
+            else:
+                base = node.module or ""
+            names = [base]
+            names += [f"{base}.{alias.name}" for alias in node.names if alias.name != "*"]
+        for name in names:
+            if _is_project_module(name) and tree.source(name) is not None:
+                found.update(_with_parents(name))
+    return found
+
+
+def _check_entries(entries: Sequence[str], tree: _SourceTree) -> tuple[str, ...]:
+    if isinstance(entries, str) or not all(isinstance(e, str) for e in entries):
+        raise CodeClosureError(
+            f"entries = {entries!r}: must be a sequence of module names, e.g. ('mps.run',)"
         )
-        for f in files:
-            digest.update(str(f.relative_to(PACKAGE_ROOT)).encode())
-            digest.update(f.read_bytes())
-    return digest.hexdigest()[:16]
+    for entry in entries:
+        if not _is_project_module(entry) or tree.source(entry) is None:
+            where = ", ".join(str(d) for dirs in tree.package_dirs.values() for d in dirs)
+            raise CodeClosureError(
+                f"entry module {entry!r}: no such module in the project packages "
+                f"({', '.join(PROJECT_PACKAGES)}; searched {where or 'nothing found'})"
+            )
+    return tuple(entries)
+
+
+def _closure(entries: Sequence[str], tree: _SourceTree) -> tuple[str, ...]:
+    todo = [m for entry in _check_entries(entries, tree) for m in _with_parents(entry)]
+    seen: set[str] = set()
+    while todo:
+        module = todo.pop()
+        if module in seen or module in EXCLUDED_MODULES:
+            continue
+        seen.add(module)
+        todo.extend(_imported_modules(module, tree) - seen)
+    return tuple(sorted(seen))
+
+
+def module_closure(entries: Sequence[str], *, root: str | Path | None = None) -> tuple[str, ...]:
+    """The project modules (sorted) that importing and running `entries` can execute.
+
+    The static import closure within mps, reference and comparisons: `import a.b`,
+    `from a import b` (b a submodule or a name), relative imports and imports inside
+    functions are followed, with the packages each import runs first. EXCLUDED_MODULES
+    are left out and not followed. Imports made from a computed name (importlib) are not
+    seen, which is why a solver is named by its entry modules. `root` is a directory
+    holding copies of the packages (default: where Python imports them from).
+    """
+    return _closure(entries, _SourceTree(root))
+
+
+def _data_files(closure: Iterable[str], tree: _SourceTree) -> dict[str, Path]:
+    """The package data files loaded by modules of `closure`, by their name in the package
+    ("mps/data/relaxed_1x1_N2500.nc")."""
+    files = {}
+    for module in closure:
+        for package, pattern in PACKAGE_DATA.get(module, ()):
+            directory = tree.package_dir(package)
+            if directory is None:
+                continue
+            for f in sorted(directory.glob(pattern)):
+                if f.is_file():
+                    files[f"{package}/{f.relative_to(directory).as_posix()}"] = f
+    return files
+
+
+def closure_digests(entries: Sequence[str], *, root: str | Path | None = None) -> dict[str, str]:
+    """SHA-256 of the content of each module in the closure of `entries` (keyed by module
+    name) and of each package data file it loads (keyed by its name in the package).
+
+    A data file's digest covers its name too: the loader finds a file by its name (the
+    relaxed arrangement's name holds its box and particle count), so a renamed file is
+    different data for the runs. A module's name is not hashed: its importers' text names it.
+    """
+    tree = _SourceTree(root)
+    closure = _closure(entries, tree)
+    digests = {m: hashlib.sha256(tree.source(m).read_bytes()).hexdigest() for m in closure}
+    for name, path in _data_files(closure, tree).items():
+        digests[name] = hashlib.sha256(name.encode() + b"\0" + path.read_bytes()).hexdigest()
+    return digests
+
+
+def code_hash(entries: Sequence[str], *, root: str | Path | None = None) -> str:
+    """The hash of the code that computes runs from `entries` (16 hex digits).
+
+    SHA-256 over the sorted per-file content digests of `closure_digests`: names and paths
+    are not hashed, so only content decides it (see the module docstring for what that
+    makes invariant). Cached per entries for the installed tree (no `root`).
+    """
+    if root is None:
+        return _installed_code_hash(_check_entries(entries, _SourceTree(None)))
+    return _hash_of_digests(closure_digests(entries, root=root))
+
+
+@functools.cache
+def _installed_code_hash(entries: tuple[str, ...]) -> str:
+    return _hash_of_digests(closure_digests(entries))
+
+
+def _hash_of_digests(digests: dict[str, str]) -> str:
+    return hashlib.sha256("\n".join(sorted(digests.values())).encode()).hexdigest()[:16]
+
+
+def solver_entry_modules(solver: str) -> tuple[str, ...]:
+    """The entry modules of a built-in solver; for any other name (a solver registered at
+    run time, e.g. a test's fake) all built-in entry modules, since it may use any of them."""
+    if solver in SOLVER_ENTRY_MODULES:
+        return SOLVER_ENTRY_MODULES[solver]
+    return tuple(sorted({m for entries in SOLVER_ENTRY_MODULES.values() for m in entries}))
+
+
+def solver_code_hash(solver: str) -> str:
+    """The code hash of a solver's entry modules (see `code_hash`)."""
+    return code_hash(solver_entry_modules(solver))
 
 
 def machine() -> str:
