@@ -12,8 +12,6 @@ One module writes and reads both layouts (../shared/DESIGN.md section 7):
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -21,6 +19,8 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+# atomic_write_text is part of this module's interface: callers write tables and records with it.
+from mps.atomic_files import atomic_replace, atomic_write_text  # noqa: F401
 from mps.provenance import provenance_attrs
 from mps.scene import Scene, loads_scene
 
@@ -188,25 +188,6 @@ def grid_dataset(
     return ds
 
 
-def _atomic_replace(path: Path, write_temp) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write_temp(Path(tmp))
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600; a run file is for everyone to read
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    _atomic_replace(path, lambda tmp: tmp.write_text(text))
-
-
 def write_run(ds: xr.Dataset, path: str | Path) -> Path:
     """Write a run file atomically: an interrupted write keeps any earlier file intact."""
     path = Path(path)
@@ -215,7 +196,7 @@ def write_run(ds: xr.Dataset, path: str | Path) -> Path:
         for name, var in ds.data_vars.items()
         if var.dtype.kind == "f" and var.size > 1000
     }
-    _atomic_replace(
+    atomic_replace(
         path, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding)
     )
     return path

@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from mps.atomic_files import atomic_write_text
+
 WALL_NAMES = ("left", "right", "bottom", "top")
 VELOCITY_CONDITIONS = ("no-slip", "free-slip")
 INSULATED = "insulated"
@@ -693,6 +695,4 @@ def load_scene(name_or_path: str | Path, overrides: list[str] | None = None) -> 
 
 
 def save_scene(scene: Scene, path: str | Path) -> None:
-    from mps.io import atomic_write_text
-
     atomic_write_text(Path(path), scene.to_toml())
