@@ -13,12 +13,16 @@ solver exception is recorded next to the would-be run file
 classify it.
 
 Solvers are looked up in `SOLVERS` (name -> function(scene, options, path) ->
-Dataset); `register_solver` adds one (tests register a cheap fake).
+Dataset), which holds one such function per solver of the registry
+(comparisons.solvers), calling it by its layout; `register_solver` adds one
+(tests register a cheap fake). An MPS run from arrangement "relaxed" needs that
+arrangement stored: a missing one is made here, in this process and once per
+particle count and box, before any run is dispatched.
 """
 
 from __future__ import annotations
 
-import importlib
+import functools
 import multiprocessing
 import os
 import sys
@@ -32,6 +36,7 @@ from typing import Any
 import xarray as xr
 from tqdm import tqdm
 
+from comparisons import solvers as registry
 from comparisons.store import (
     FAILURE_SUFFIX,
     RunSpec,
@@ -46,6 +51,7 @@ from mps.io import write_run
 from mps.scene import Scene
 
 SolverFunction = Callable[[Scene, dict[str, Any], Path], xr.Dataset]
+Job = tuple[str, RunSpec, Path, SolverFunction]  # run key, spec, file to write, solver
 LAST_GOOD_SUFFIX = ".lastgood.nc"
 
 
@@ -56,15 +62,15 @@ class ExecutorError(ValueError):
 # --------------------------------------------------------------------------- solvers
 
 
-def _solve_mps(scene: Scene, options: dict[str, Any], path: Path) -> xr.Dataset:
+def _solve_particles(solver: str, scene: Scene, options: dict[str, Any], path: Path) -> xr.Dataset:
     from mps.options import MPSOptions
-    from mps.run import checkpoint_path, run_mps
+    from mps.run import checkpoint_path
 
-    # run_mps writes `path` itself (the executor then rewrites it with the run
-    # key), keeps its last good state beside it on a blow-up, and resumes from
-    # its checkpoint there if a killed study left one (the path holds the key,
-    # so the checkpoint is for this very run).
-    return run_mps(
+    # The run function writes `path` itself (the executor then rewrites it with the run
+    # key), keeps its last good state beside it on a blow-up, and resumes from its
+    # checkpoint there if a killed study left one (the path holds the key, so the
+    # checkpoint is for this very run).
+    return registry.run_function(solver)(
         scene,
         MPSOptions.from_dict(options),
         out=path,
@@ -88,39 +94,24 @@ def _grid_of(scene: Scene, options: dict[str, Any]) -> tuple[int, int]:
     return parse_grid(grid, scene)
 
 
-def _grid_solver(module_name: str, function: str) -> SolverFunction:
-    def solve(scene: Scene, options: dict[str, Any], path: Path) -> xr.Dataset:
-        options = dict(options)
-        grid = _grid_of(scene, options)
-        run = getattr(importlib.import_module(module_name), function)
-        progress = progress_bars.run_progress()
-        if options:
-            return run(scene, grid, progress=progress, options=options)
-        return run(scene, grid, progress=progress)
-
-    solve.__name__ = solve.__qualname__ = f"_solve_{function}"
-    return solve
+def _solve_grid(solver: str, scene: Scene, options: dict[str, Any], path: Path) -> xr.Dataset:
+    options = dict(options)
+    grid = _grid_of(scene, options)
+    run = registry.run_function(solver)
+    progress = progress_bars.run_progress()
+    if options:
+        return run(scene, grid, progress=progress, options=options)
+    return run(scene, grid, progress=progress)
 
 
-def _solve_projection(scene: Scene, options: dict[str, Any], path: Path) -> xr.Dataset:
-    return _grid_solver("reference.projection", "run_projection")(scene, options, path)
+_SOLVE_BY_LAYOUT = {registry.PARTICLES: _solve_particles, registry.GRID: _solve_grid}
 
-
-def _solve_fipy(scene: Scene, options: dict[str, Any], path: Path) -> xr.Dataset:
-    return _grid_solver("reference.fipy_solver", "run_fipy")(scene, options, path)
-
-
-def _solve_pypde(scene: Scene, options: dict[str, Any], path: Path) -> xr.Dataset:
-    return _grid_solver("reference.pypde_solver", "run_pypde")(scene, options, path)
-
-
-# A registry of solver functions. Each must be a module-level function so that
-# it can be sent to a worker process by reference.
+# Solver functions by name: one per registered solver, plus any `register_solver` adds.
+# Each is a module-level function (or a partial of one) so that it can be sent to a
+# worker process by reference.
 SOLVERS: dict[str, SolverFunction] = {
-    "mps": _solve_mps,
-    "projection": _solve_projection,
-    "fipy": _solve_fipy,
-    "pypde": _solve_pypde,
+    name: functools.partial(_SOLVE_BY_LAYOUT[solver.layout], name)
+    for name, solver in registry.SOLVERS.items()
 }
 
 
@@ -140,6 +131,56 @@ def _solver_function(name: str) -> SolverFunction:
         raise ExecutorError(
             f"solver = {name!r}: not a registered solver; registered: {', '.join(SOLVERS)}"
         ) from None
+
+
+def _make_missing_arrangements(jobs: Iterable[Job], progress: bool) -> dict[str, Path]:
+    """Make each relaxed arrangement that MPS jobs ask for and that is not stored, once.
+
+    Here, before dispatch, rather than in the workers: runs of the same count would
+    otherwise each make the same arrangement at the same time. A making that fails
+    fails the runs that need it, recorded as their own exception would be; returns
+    those records by run key.
+    """
+    from mps.arrangements import relaxed_count
+    from mps.options import MPSOptions
+
+    made: dict[tuple[float, float, int], tuple[BaseException, str, float] | None] = {}
+    failed: dict[str, Path] = {}
+    for key, spec, path, _ in jobs:
+        solver = registry.SOLVERS.get(spec.solver)
+        if solver is None or solver.layout != registry.PARTICLES:
+            continue  # a registered fake, or a grid solver: no particle arrangement
+        if spec.options.get("arrangement") != "relaxed":
+            continue
+        try:
+            scene = spec.scene_object()
+            options = MPSOptions.from_dict(spec.options)
+            request = (scene.Lx, scene.Ly, relaxed_count(scene, options))
+        except ValueError:
+            continue  # bad input: the run reports it itself, in its worker
+        if request not in made:
+            # Only now: making one runs MPS, whose modules this process need not load.
+            from comparisons.relaxation import ensure_relaxed_arrangement
+
+            started = time.perf_counter()
+            try:
+                ensure_relaxed_arrangement(scene, options, progress=progress)
+                made[request] = None
+            except Exception as exc:  # recorded for each run that needs it, not raised
+                trace = traceback.format_exc(limit=20)
+                made[request] = (exc, trace, time.perf_counter() - started)
+        if made[request] is not None:
+            exc, trace, wall_time = made[request]
+            failed[key] = write_failure_record(
+                path,
+                key,
+                spec,
+                f"{type(exc).__name__}: {exc}",
+                kind="exception",
+                wall_time=wall_time,
+                traceback=trace,
+            )
+    return failed
 
 
 # --------------------------------------------------------------------------- one run
@@ -213,8 +254,6 @@ def _check_workers(workers: int | None) -> int:
     return workers
 
 
-Job = tuple[str, RunSpec, Path, SolverFunction]
-
 # MPS option sets whose Numba kernels a pool worker compiles (or loads from the cache)
 # before its first run, so that no run's recorded wall and CPU times include compilation.
 # Without it, in a fresh clone (cold cache) the first two hot_blob N = 2500 runs took
@@ -229,7 +268,7 @@ WARM_UP_OPTIONS: tuple[dict[str, Any], ...] = (
     {"ppe_source": "hs-ecs"},
     {"ppe_source": "mixed", "ppe_compressibility": 1.0},
 )
-WARM_UP_SOLVERS = ("mps", "projection")  # the solvers with Numba kernels of their own
+WARM_UP_SOLVERS = tuple(name for name, s in registry.SOLVERS.items() if s.warm_up)
 
 
 def warm_up_numba() -> float:
@@ -357,7 +396,8 @@ def run_specs(
     pool every running run shows its own bar below it (simulated time out of
     the end time, named by the spec's label). With a Dask `scheduler` only the
     overall bar is shown and the runs are quiet: Dask workers share no bar
-    lock or terminal line with this process.
+    lock or terminal line with this process. A relaxed arrangement that a run
+    to do needs is made first, here, with its own bar when `progress`.
     """
     specs = list(specs)
     for spec in specs:
@@ -381,6 +421,9 @@ def run_specs(
             done[key] = store.failure_path_for(spec)
         else:
             jobs[key] = (key, spec, path, _solver_function(spec.solver))
+    for key, record in _make_missing_arrangements(list(jobs.values()), progress).items():
+        done[key] = record
+        del jobs[key]
     total = len(done) + len(jobs)
     with tqdm(
         total=total,

@@ -19,7 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
+from mps.io import KIND_FLUID, RunFileError, read_run, scene_of
 from mps.options import MPSOptions, OptionsError
+from mps.relaxed import relaxed_positions
 from mps.scene import Scene
 
 SQUARE, HEX = "square", "hex"
@@ -153,15 +155,22 @@ def lattice_neighbourhood(lattice: str, dx: float, dy: float, radius: float) -> 
 # --------------------------------------------------------------------------- arrangements
 
 
-def relaxed_positions(scene: Scene, n_particles: int) -> tuple[np.ndarray, np.ndarray]:
-    """The seed's arrangement (a): a relaxed snapshot of a steady Benard run (mps.relaxed)."""
-    from mps.relaxed import relaxed_positions as positions
+def relaxed_count(scene: Scene, options: MPSOptions) -> int:
+    """The particle count of the relaxed arrangement `options` ask for in `scene`.
 
-    return positions(scene, n_particles)
+    Arrangement (a) replaces the square lattice of the same count, so that lattice's
+    n0 and lambda and its ghost layers apply to it.
+    """
+    nx, ny = square_counts(scene, options)
+    return nx * ny
 
 
 def resolve(scene: Scene, options: MPSOptions) -> Arrangement:
-    """The fluid positions and lattice for `options` in `scene`; raises OptionsError."""
+    """The fluid positions and lattice for `options` in `scene`; raises OptionsError.
+
+    Arrangement "relaxed" is loaded from its stored file (mps.relaxed); a missing one
+    raises MissingArrangementError (an OptionsError) naming the command that makes it.
+    """
     name = options.arrangement
     if options.arrangement_is_file:
         return from_file(scene, options, Path(name))
@@ -186,8 +195,6 @@ def resolve(scene: Scene, options: MPSOptions) -> Arrangement:
 
 def from_file(scene: Scene, options: MPSOptions, path: Path) -> Arrangement:
     """The last snapshot of an earlier particle run (fluid and ghost positions)."""
-    from mps.io import KIND_FLUID, RunFileError, read_run, scene_of
-
     key = "arrangement"
     if not path.exists():
         raise _err(

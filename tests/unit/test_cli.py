@@ -5,12 +5,15 @@ import sys
 
 import pytest
 
-from mps import cli
+from comparisons import cli
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "mps.cli", *args], capture_output=True, text=True, timeout=120
+        [sys.executable, "-m", "comparisons.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
 
 
@@ -59,7 +62,9 @@ def test_bad_input_exits_2_with_one_line(args, message):
     assert len(result.stderr.strip().splitlines()) == 1
 
 
-@pytest.mark.parametrize("command", ["run", "show", "scenes", "study", "compare", "bench"])
+@pytest.mark.parametrize(
+    "command", ["run", "show", "scenes", "arrangement", "reference", "study", "compare", "bench"]
+)
 def test_help_works_for_every_command(command):
     result = run_cli(command, "--help")
     assert result.returncode == 0 and "usage:" in result.stdout
@@ -115,3 +120,44 @@ def test_variant_run_is_recorded(tmp_path):
     assert recorded["gradient"] == "corrected" and recorded["laplacian"] == "lsmps"
     assert "viscosity:implicit@lsmps" in ds.attrs["mps_active_terms"].split(",")
     assert json.loads(ds.attrs["phase_calls"])["ppe_solve"] == 2
+
+
+def test_the_command_line_offers_the_registered_solvers():
+    from comparisons import solvers
+
+    parser = cli.build_parser()
+    for name in solvers.solver_names():
+        assert parser.parse_args(["run", "hot_blob", "--solver", name]).solver == name
+    assert solvers.solver_names() == ("mps", "projection", "fipy", "pypde")
+    assert solvers.grid_solver_names() == ("projection", "fipy", "pypde")
+
+
+def test_every_registered_solver_has_its_run_function_and_input_errors():
+    import importlib
+
+    from comparisons import solvers
+
+    for name, solver in solvers.SOLVERS.items():
+        run = solvers.run_function(name)
+        (module,) = solvers.code_entry_modules(name)
+        assert run is getattr(importlib.import_module(module), run.__name__), name
+        for reference in solver.input_errors:
+            module_name, _, error_name = reference.partition(":")
+            error = getattr(importlib.import_module(module_name), error_name)
+            assert issubclass(error, ValueError), reference
+            assert error in solvers.loaded_input_errors([name])
+    with pytest.raises(solvers.UnknownSolverError, match="'lbm': not a solver; allowed: mps"):
+        solvers.code_entry_modules("lbm")
+
+
+def test_an_unavailable_solver_is_bad_input(tmp_path, monkeypatch, capsys):
+    import dataclasses
+
+    from comparisons import solvers
+
+    missing = dataclasses.replace(solvers.SOLVERS["pypde"], entry="reference.no_such_module:run")
+    monkeypatch.setitem(solvers.SOLVERS, "pypde", missing)
+    argv = ["run", "hot_blob", "--solver", "pypde", "--grid", "8", "--out", str(tmp_path / "r.nc")]
+    assert cli.main(argv) == 2
+    error = capsys.readouterr().err
+    assert "--solver pypde: not available in this installation (ModuleNotFoundError" in error

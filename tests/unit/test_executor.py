@@ -298,3 +298,57 @@ def test_outcomes_tells_run_files_from_failure_records(tmp_path):
     good, bad = spec(1.0), spec(2.0, fail=True)
     paths = [execute_spec(s, store.path_for(s), store_key=store.key(s)) for s in (good, bad)]
     assert executor.outcomes(paths) == {paths[0]: True, paths[1]: False}
+
+
+# --------------------------------------------------------------------------- arrangements
+
+
+def relaxed_spec(particles, **extra):
+    options = {"particles": particles, "arrangement": "relaxed", "max_steps": 1, **extra}
+    return RunSpec("mps", SCENE, options, label=f"relaxed N={particles}")
+
+
+def test_missing_relaxed_arrangements_are_made_once_each_before_dispatch(tmp_path, monkeypatch):
+    from comparisons import relaxation
+
+    made = []
+    monkeypatch.setattr(
+        relaxation,
+        "make_relaxed_arrangement",
+        lambda box, n, **kw: made.append((box.Lx, box.Ly, n)) or tmp_path / f"N{n}.nc",
+    )
+    store = RunStore(tmp_path, code_hash=fixed_hash)
+    specs = [
+        relaxed_spec(256),
+        relaxed_spec(256, courant=0.1),  # the same arrangement: made once
+        relaxed_spec(400),
+        RunSpec("mps", SCENE, {"particles": 256}),  # a lattice: nothing to make
+        RunSpec("mps", SCENE, {"particles": 256, "arrangement": "relaxed", "courant": 5.0}),
+        spec(1.0),  # not an MPS run
+    ]
+    jobs = [(store.key(s), s, store.path_for(s), None) for s in specs[:4] + specs[5:]]
+    jobs.append(("bad", specs[4], tmp_path / "bad.nc", None))  # bad input: left to its run
+    assert executor._make_missing_arrangements(jobs, progress=False) == {}
+    assert made == [(1.0, 1.0, 256), (1.0, 1.0, 400)]
+
+
+def test_an_arrangement_that_cannot_be_made_fails_the_runs_that_need_it(tmp_path, monkeypatch):
+    from comparisons import relaxation
+
+    attempts = []
+
+    def unsteady(box, n, **kwargs):
+        attempts.append(n)
+        raise relaxation.RelaxedArrangementError(f"benard with {n} particles was not steady")
+
+    monkeypatch.setattr(relaxation, "make_relaxed_arrangement", unsteady)
+    store = RunStore(tmp_path, code_hash=fixed_hash)
+    log = tmp_path / "log"
+    specs = [relaxed_spec(256), relaxed_spec(256, courant=0.1), spec(1.0, log)]
+    paths = run_specs(specs, store=store, workers=1, progress=False)
+    assert attempts == [256]  # tried once for both runs
+    assert [is_failure(p) for p in paths] == [True, True, False]
+    record = json.loads(paths[0].read_text())
+    assert record["kind"] == "exception" and "RelaxedArrangementError" in record["error"]
+    assert "not steady" in record["traceback"]
+    assert calls(log) == ["1.0"]  # the other runs went ahead

@@ -3,16 +3,19 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 
 import pytest
 
-import reference.bench as bench
+import comparisons.bench_reference as bench
+from comparisons import solvers
 from reference.converged import make_converged_reference
 
 
 def test_bench_table_on_small_grids(tmp_path, monkeypatch):
     reference = make_converged_reference(tmp_path / "ref.nc", levels=(16, 32, 64), progress=False)
-    monkeypatch.setitem(bench.SOLVER_FUNCTIONS, "fipy", ("reference.no_such_module", "run"))
+    missing = dataclasses.replace(solvers.SOLVERS["fipy"], entry="reference.no_such_module:run")
+    monkeypatch.setitem(solvers.SOLVERS, "fipy", missing)
     md = bench.run_reference_bench(
         tmp_path / "bench",
         solvers=("projection", "fipy"),

@@ -1,4 +1,4 @@
-"""Benchmark of the Eulerian references on hot_blob: wall time and error by grid.
+"""Benchmark of the Eulerian references on hot_blob: wall time and error by grid (`make bench`).
 
 For each solver and grid (50, 100, 200, 400 cells per unit length; quick: 50
 and 100) the table holds the build and solve wall times, the CPU time of the
@@ -6,7 +6,8 @@ whole run (this process's, so other jobs on a shared machine inflate it less
 than the wall time), and the RMS and max
 error of T at t = 0.005 against the grid-converged reference
 (`reference.converged`), on the coarser of the two grids, with the observed
-order between successive grids. A solver that cannot be imported is noted and
+order between successive grids. The solvers are the grid solvers of the
+registry (comparisons.solvers). A solver that cannot be imported is noted and
 skipped; a grid whose estimated run time (the previous grid's time x 8: twice
 the cells per direction and twice the steps) exceeds the budget is skipped
 and noted.
@@ -16,7 +17,6 @@ from __future__ import annotations
 
 import csv
 import datetime
-import importlib
 import io
 import math
 import time
@@ -24,7 +24,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from mps.io import atomic_write_text
+from comparisons import solvers as registry
+from mps.atomic_files import atomic_write_text
 from mps.provenance import machine
 from mps.scene import load_scene
 from reference.converged import (
@@ -35,11 +36,6 @@ from reference.converged import (
     make_converged_reference,
 )
 
-SOLVER_FUNCTIONS = {
-    "projection": ("reference.projection", "run_projection"),
-    "fipy": ("reference.fipy_solver", "run_fipy"),
-    "pypde": ("reference.pypde_solver", "run_pypde"),
-}
 GRIDS = (50, 100, 200, 400)
 QUICK_GRIDS = (50, 100)
 REFERENCE_LEVELS = (200, 400, 800)
@@ -68,17 +64,16 @@ class BenchError(ValueError):
 
 
 def _solver_function(name: str) -> tuple[Callable[..., Any] | None, str]:
-    module_name, function = SOLVER_FUNCTIONS[name]
     try:
-        return getattr(importlib.import_module(module_name), function), ""
-    except (ImportError, AttributeError) as exc:
-        return None, f"not available ({type(exc).__name__}: {exc})"
+        return registry.run_function(name), ""
+    except registry.SolverUnavailableError as exc:
+        return None, exc.reason
 
 
 def run_reference_bench(
     out_dir: Path,
     quick: bool = False,
-    solvers: Sequence[str] = ("projection", "fipy", "pypde"),
+    solvers: Sequence[str] | None = None,
     *,
     reference_path: Path | None = None,
     time_budget_s: float = 600.0,
@@ -87,14 +82,17 @@ def run_reference_bench(
 ) -> Path:
     """Run the benchmark; write out_dir/references.md and references.csv; return the .md path.
 
+    `solvers`: grid solver names (default: every grid solver of comparisons.solvers).
     `reference_path`: a grid-converged reference file; by default
     runs/reference/converged_hot_blob[_quick].nc, made there (levels 200, 400,
     800; quick: 50, 100, 200) if missing.
     `grids` overrides the grid list (tests use small grids).
     """
-    unknown = [s for s in solvers if s not in SOLVER_FUNCTIONS]
+    allowed = registry.grid_solver_names()
+    solvers = allowed if solvers is None else tuple(solvers)
+    unknown = [s for s in solvers if s not in allowed]
     if unknown:
-        raise BenchError(f"solvers = {unknown}: allowed: {', '.join(SOLVER_FUNCTIONS)}")
+        raise BenchError(f"solvers = {unknown}: allowed: {', '.join(allowed)}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     levels = QUICK_REFERENCE_LEVELS if quick else REFERENCE_LEVELS

@@ -267,7 +267,7 @@ def run_bench(out_dir: Path, quick: bool = False) -> Path:
         f"| the same on CPU time | {run['cpu_s']:.1f} s | "
         f"{'yes' if run['cpu_s'] < 5.0 else 'no'} |",
         "",
-        f'Regenerate: `python -c "from mps.bench import run_bench; '
+        f'Regenerate: `python -c "from comparisons.bench_mps import run_bench; '
         f"run_bench(__import__('pathlib').Path('{out_dir}'), quick={quick})\"`",
     ]
     md = out_dir / "mps.md"

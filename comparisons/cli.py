@@ -1,9 +1,11 @@
-"""The `mpsbench` command line.
+"""The `mpsbench` command line (`python -m comparisons.cli`).
 
 Bad input exits with code 2 and one line naming what was wrong; a run that
-blows up exits with code 3 after writing its last good state. Solver modules
-are imported only when used (FiPy parses sys.argv on import, so it is never
-imported while our own arguments are in sys.argv: see reference/fipy_solver.py).
+blows up exits with code 3 after writing its last good state. The solvers come
+from the registry, comparisons.solvers; their modules are imported only when
+used (FiPy parses sys.argv on import, so it is never imported while our own
+arguments are in sys.argv: see reference/fipy_solver.py). A run from
+arrangement "relaxed" makes that arrangement first if it is not stored yet.
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
+
+from comparisons import solvers
 
 # Names only (mps.options imports no solver code), so --help can list what is allowed.
 from mps.options import (
@@ -31,12 +35,7 @@ from mps.options import (
 EXIT_BAD_INPUT = 2
 EXIT_BLOWUP = 3
 
-GRID_SOLVERS = {
-    "projection": ("reference.projection", "run_projection"),
-    "fipy": ("reference.fipy_solver", "run_fipy"),
-    "pypde": ("reference.pypde_solver", "run_pypde"),
-}
-SOLVERS = ("mps", *GRID_SOLVERS)
+SOLVERS = solvers.solver_names()
 
 # Command-line flag -> MPS options key (the options-TOML keys; see mps/options.py).
 MPS_FLAGS = {
@@ -75,26 +74,20 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see --help)\n")
 
 
-# Every exception type that means "the user gave bad input", by module and name. Each is
-# a ValueError subclass raised before any work starts; imported lazily, like the solvers.
-INPUT_ERRORS = {
-    "mps.scene": ("SceneError",),
-    "mps.io": ("RunFileError",),
-    "mps.options": ("OptionsError",),
-    "reference.grid": ("GridSpecError", "UnsupportedScene"),
-    "reference.projection": ("ProjectionOptionError",),
-    "reference.fipy_solver": ("FipyOptionError",),
-    "reference.pypde_solver": ("PypdeOptionError",),
+# The exception types, besides the solvers' own (comparisons.solvers), that mean "the user
+# gave bad input" to a command, by module and name. Each is a ValueError subclass raised
+# before any work starts; imported lazily, like the solvers.
+COMMAND_INPUT_ERRORS = {
     "reference.converged": ("ConvergedReferenceError",),
-    "reference.bench": ("BenchError",),
+    "comparisons.bench_reference": ("BenchError",),
     "comparisons.store": ("RunSpecError",),
     "comparisons.executor": ("ExecutorError",),
 }
 
 
 def _input_errors() -> tuple[type[BaseException], ...]:
-    errors: list[type[BaseException]] = [InputError]
-    for module_name, names in INPUT_ERRORS.items():
+    errors: list[type[BaseException]] = [InputError, *solvers.loaded_input_errors()]
+    for module_name, names in COMMAND_INPUT_ERRORS.items():
         module = sys.modules.get(module_name)  # only modules in use can have raised
         if module is not None:
             errors.extend(getattr(module, name) for name in names if hasattr(module, name))
@@ -129,17 +122,10 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 
 def _solver_function(solver: str) -> Callable[..., Any]:
-    if solver == "mps":
-        module_name, function = "mps.run", "run_mps"
-    else:
-        module_name, function = GRID_SOLVERS[solver]
     try:
-        module = importlib.import_module(module_name)
-        return getattr(module, function)
-    except (ImportError, AttributeError) as exc:
-        raise InputError(
-            f"--solver {solver}: this solver is not available in this build yet ({exc})"
-        ) from None
+        return solvers.run_function(solver)
+    except solvers.SolverUnavailableError as exc:
+        raise InputError(f"--solver {solver}: {exc.reason}") from None
 
 
 def _mps_options(args: argparse.Namespace) -> Any:
@@ -173,16 +159,18 @@ def cmd_run(args: argparse.Namespace) -> int:
     scene = load_scene(args.scene, args.set)
     progress = not args.quiet
     started = time.perf_counter()
-    if args.solver == "mps":
-        for flag in ("grid",):
-            if getattr(args, flag) is not None:
-                raise InputError(f"--{flag} applies to grid solvers, not to --solver mps")
+    if solvers.get_solver(args.solver).layout == solvers.PARTICLES:
+        if args.grid is not None:
+            raise InputError(f"--grid applies to grid solvers, not to --solver {args.solver}")
         options = _mps_options(args)
-        run_mps = _solver_function("mps")
+        run_mps = _solver_function(args.solver)
+        from comparisons.relaxation import ensure_relaxed_arrangement
+
+        ensure_relaxed_arrangement(scene, options, progress=progress)
         resolution = (
             f"N{options.particle_count}" if options.spacing is None else f"l0{options.spacing:g}"
         )
-        out = Path(args.out) if args.out else default_output(scene.name, "mps", resolution)
+        out = Path(args.out) if args.out else default_output(scene.name, args.solver, resolution)
         run_mps(scene, options, out=out, progress=progress, resume=args.resume)
     else:
         mps_only = [f for f in MPS_FLAGS if getattr(args, f, None) is not None]
@@ -203,7 +191,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_arrangement(args: argparse.Namespace) -> int:
-    from mps.relaxed import benard_box, make_relaxed_arrangement
+    from comparisons.relaxation import benard_box, make_relaxed_arrangement
 
     box = benard_box(args.Lx, args.Ly)
     out = Path(args.out) if args.out else None
@@ -255,8 +243,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     out_dir = Path(args.out)
     written = []
     for module_name, function in (
-        ("mps.bench", "run_bench"),
-        ("reference.bench", "run_reference_bench"),
+        ("comparisons.bench_mps", "run_bench"),
+        ("comparisons.bench_reference", "run_reference_bench"),
     ):
         try:
             module = importlib.import_module(module_name)
