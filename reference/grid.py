@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mps.scene import Scene, Wall
+from mps.scene_model import Scene, Wall
 
 
 class UnsupportedScene(ValueError):

@@ -13,7 +13,8 @@ from comparisons import metrics
 from comparisons.interpolate import jittered_positions
 from comparisons.studies import convergence as conv
 from mps.io import KIND_FLUID, KIND_WALL, grid_dataset, particle_dataset
-from mps.scene import InitialTemperature, Perturbation, Scene, Wall, load_scene
+from mps.scene import InitialTemperature, Scene, load_scene
+from mps.scene_model import Perturbation, Wall
 
 TIMES = (0.0, 0.0025, 0.005)
 

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import reference.projection as projection
+import reference.projection.separable as separable
 from mps.scene import SceneError, load_scene, loads_scene
 from reference.grid import UnsupportedScene, grid_diagnostics, grid_problem
 from reference.projection import ProjectionOptionError, ProjectionSolver, run_projection
@@ -218,11 +219,11 @@ def _dense_laplacian(x_axis, y_axis) -> np.ndarray:
 
 
 AXES = {
-    "DD": lambda n, h: projection._cell_axis(n, h, True, True),
-    "NN": lambda n, h: projection._cell_axis(n, h, False, False),
-    "DN": lambda n, h: projection._cell_axis(n, h, True, False),
-    "ND": lambda n, h: projection._cell_axis(n, h, False, True),
-    "face": lambda n, h: projection._face_axis(n + 1, h),
+    "DD": lambda n, h: separable.cell_axis(n, h, True, True),
+    "NN": lambda n, h: separable.cell_axis(n, h, False, False),
+    "DN": lambda n, h: separable.cell_axis(n, h, True, False),
+    "ND": lambda n, h: separable.cell_axis(n, h, False, True),
+    "face": lambda n, h: separable.face_axis(n + 1, h),
 }
 
 
@@ -241,7 +242,7 @@ def test_separable_helmholtz_solves_the_discrete_system(
     """
     nx, ny, hx, hy = 9, 7, 1.0 / 9, 1.4 / 7
     x_axis, y_axis = AXES[x_kind](nx, hx), AXES[y_kind](ny, hy)
-    solver = projection._SeparableSolver(x_axis, y_axis, method, transform_axis)
+    solver = separable.SeparableSolver(x_axis, y_axis, method, transform_axis)
     L = _dense_laplacian(x_axis, y_axis)
     for c in (3e-3, 0.2, 3e-3):  # a repeated c reuses the cached factors
         padded = np.zeros((ny + 2, nx + 2))
@@ -261,9 +262,9 @@ def test_pure_neumann_poisson_solves_compatible_data_with_zero_mean(method, rng)
     Measured 1e-14 relative (2026-12-14); bound 1e-10.
     """
     nx, ny = 10, 6
-    x_axis = projection._cell_axis(nx, 1.0 / nx, False, False)
-    y_axis = projection._cell_axis(ny, 0.6 / ny, False, False)
-    solver = projection._SeparableSolver(x_axis, y_axis, method)
+    x_axis = separable.cell_axis(nx, 1.0 / nx, False, False)
+    y_axis = separable.cell_axis(ny, 0.6 / ny, False, False)
+    solver = separable.SeparableSolver(x_axis, y_axis, method)
     rhs = rng.standard_normal((ny, nx))
     rhs -= rhs.mean()
     x = solver.poisson(rhs.copy())

@@ -16,7 +16,8 @@ from scipy.interpolate import RectBivariateSpline
 
 from mps.scene import load_scene, loads_scene
 from reference.grid import UnsupportedScene
-from reference.pypde_solver import PRESSURE_NOTE, PypdeOptionError, check_options, run_pypde
+from reference.pypde_solver import PypdeOptionError, check_options, run_pypde
+from reference.pypde_solver.run import PRESSURE_NOTE
 from tests.analytic_scenes import scene_text
 
 CONDUCTION = scene_text(
@@ -170,10 +171,10 @@ def test_compiled_rate_matches_numpy_rate():
     import pde
 
     from reference.grid import grid_problem
-    from reference.pypde_solver import _make_pde_class
+    from reference.pypde_solver.equation import make_pde_class
 
     problem = grid_problem(load_scene("benard"), 12)
-    equation = _make_pde_class()(problem)
+    equation = make_pde_class()(problem)
     grid = pde.CartesianGrid([[0.0, 1.0], [0.0, 1.0]], [12, 12])
     rng = np.random.default_rng(3)
     state = pde.FieldCollection(
@@ -190,7 +191,7 @@ def test_compiled_rate_matches_numpy_rate():
 
 def test_step_lands_on_every_event_time():
     """dt divides the diagnostics interval and every output time; odd schedules are refused."""
-    from reference.pypde_solver import _lattice_dt
+    from reference.pypde_solver.run import _lattice_dt
 
     scene = load_scene("hot_blob")  # outputs 0, 0.0025, 0.005; diagnostics every 1e-5
     dt = _lattice_dt(scene, 7.9e-7)

@@ -1,0 +1,171 @@
+"""FipyBoussinesq: the state of the FiPy reference and its time step.
+
+Crank-Nicolson diffusion with AB2 advection for T, u and v, the TVD composition step,
+and the incremental pressure-correction projection with Rhie-Chow face velocities.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from reference.fipy_solver.operators import CrankNicolson, Operators, factorise, same_operator
+from reference.fipy_solver.stencils import (
+    advect_composition,
+    advection,
+    cell_gradient,
+    divergence,
+    face_gradient,
+)
+from reference.grid import GridProblem
+
+
+class FipyBoussinesq:
+    def __init__(self, problem: GridProblem, opts: dict[str, Any]) -> None:
+        scene = problem.scene
+        needs = scene.needs()
+        self.problem = problem
+        self.opts = opts
+        self.dx, self.dy = problem.dx, problem.dy
+        self.Pr, self.Ra = scene.Pr, scene.Ra
+        self.buoyancy_ratio = scene.buoyancy_ratio
+        self.with_temperature = needs.temperature
+        self.with_composition = needs.composition
+        composition_buoyancy = needs.composition and self.buoyancy_ratio != 0.0
+        # Without buoyancy the fluid starts and stays at rest: no momentum solve at all.
+        self.with_flow = scene.Ra > 0.0 and (needs.thermal_buoyancy or composition_buoyancy)
+        self.ops = Operators(problem, self.with_flow, self.with_temperature)
+        ny, nx = problem.ny, problem.nx
+        self.T = problem.initial_T()
+        self.C = problem.initial_C() if self.with_composition else None
+        self.u = np.zeros((ny, nx))
+        self.v = np.zeros((ny, nx))
+        self.p = np.zeros((ny, nx))
+        self.fx = np.zeros((ny, nx + 1))
+        self.fy = np.zeros((ny + 1, nx))
+        self.pressure_seconds = 0.0
+        self.previous: dict[str, Any] | None = None  # advection terms and fluxes of step n-1
+        self.dt_previous: float | None = None
+        if self.with_temperature:
+            self.heat = CrankNicolson(self.ops.laplacians["T"], 1.0)
+        if self.with_flow:
+            self.momentum_u = CrankNicolson(self.ops.laplacians["u"], self.Pr)
+            self.momentum_v = (
+                self.momentum_u  # same walls for u and v (e.g. all no-slip): one factorisation
+                if same_operator(self.ops.laplacians["u"], self.ops.laplacians["v"])
+                else CrankNicolson(self.ops.laplacians["v"], self.Pr)
+            )
+            start = time.perf_counter()
+            self.pressure = factorise(self.ops.pressure_matrix)
+            self.pressure_seconds = time.perf_counter() - start
+            self.p = self._hydrostatic_pressure()
+
+    # -- pieces
+    def _buoyancy(self, T: np.ndarray, C: np.ndarray | None) -> np.ndarray:
+        b = T if C is None else T - self.buoyancy_ratio * C
+        return self.Pr * self.Ra * b
+
+    def _solve_pressure(self, rhs: np.ndarray) -> np.ndarray:
+        return self.pressure.solve(rhs.ravel()).reshape(rhs.shape)
+
+    def _hydrostatic_pressure(self) -> np.ndarray:
+        """Initial pressure whose face gradient balances the initial buoyancy's face values."""
+        b = self._buoyancy(self.T, self.C)
+        fy = np.zeros_like(self.fy)
+        fy[1:-1, :] = 0.5 * (b[:-1, :] + b[1:, :])
+        return self._solve_pressure(divergence(np.zeros_like(self.fx), fy, self.dx, self.dy))
+
+    def advective_rate(self) -> float:
+        """max(|u|/dx + |v|/dy): dt times this is the Courant number."""
+        if not self.with_flow:
+            return 0.0
+        return float(np.max(np.abs(self.u) / self.dx + np.abs(self.v) / self.dy))
+
+    def initial_rate_growth(self) -> float:
+        """Bound on d/dt max(|u|/dx + |v|/dy) from rest: the buoyancy range accelerates it."""
+        if not self.with_flow:
+            return 0.0
+        b = self._buoyancy(self.T, self.C)
+        return float(np.ptp(b)) * (1.0 / self.dx + 1.0 / self.dy)
+
+    def _ab2(self, name: str, current: np.ndarray, weight: float) -> np.ndarray:
+        if self.previous is None:
+            return current
+        return (1.0 + 0.5 * weight) * current - 0.5 * weight * self.previous[name]
+
+    # -- one step
+    def step(self, dt: float) -> None:
+        dx, dy = self.dx, self.dy
+        weight = 0.0 if self.dt_previous is None else dt / self.dt_previous
+        saved: dict[str, Any] = {"fx": self.fx, "fy": self.fy}
+        T_old, C_old = self.T, self.C
+        if self.with_temperature:
+            adv_T = advection(self.T, self.fx, self.fy, dx, dy) if self.with_flow else None
+            source = -self._ab2("adv_T", adv_T, weight) if adv_T is not None else 0.0 * self.T
+            saved["adv_T"] = adv_T
+            self.T = self.heat.step(self.T, source, dt)
+        if self.with_composition and self.with_flow:
+            fx_half = self._ab2("fx", self.fx, weight)
+            fy_half = self._ab2("fy", self.fy, weight)
+            self.C = advect_composition(
+                self.C, fx_half, fy_half, dt, (dx, dy), self.opts["composition_limiter"]
+            )
+        if self.with_flow:
+            self._momentum_and_projection(dt, weight, saved, T_old, C_old)
+        self.previous = saved
+        self.dt_previous = dt
+
+    def _momentum_and_projection(self, dt, weight, saved, T_old, C_old) -> None:
+        dx, dy = self.dx, self.dy
+        adv_u = advection(self.u, self.fx, self.fy, dx, dy)
+        adv_v = advection(self.v, self.fx, self.fy, dx, dy)
+        saved["adv_u"], saved["adv_v"] = adv_u, adv_v
+        C_mid = None if self.C is None else 0.5 * (C_old + self.C)
+        buoyancy = self._buoyancy(0.5 * (T_old + self.T), C_mid)
+        gpx, gpy = cell_gradient(self.p, dx, dy)
+        source_u = -self._ab2("adv_u", adv_u, weight) - gpx
+        source_v = -self._ab2("adv_v", adv_v, weight) - gpy + buoyancy
+        if self.momentum_v is self.momentum_u:
+            u_star, v_star = self.momentum_u.step_many([self.u, self.v], [source_u, source_v], dt)
+        else:
+            u_star = self.momentum_u.step(self.u, source_u, dt)
+            v_star = self.momentum_v.step(self.v, source_v, dt)
+        # Rhie-Chow: interpolate the velocity without its pressure gradient, then
+        # apply the compact face gradient, so no checkerboard pressure survives.
+        fgx, fgy = face_gradient(self.p, dx, dy)
+        fx = np.zeros_like(self.fx)
+        fy = np.zeros_like(self.fy)
+        bare_u = u_star + dt * gpx
+        bare_v = v_star + dt * gpy
+        fx[:, 1:-1] = 0.5 * (bare_u[:, :-1] + bare_u[:, 1:]) - dt * fgx
+        fy[1:-1, :] = 0.5 * (bare_v[:-1, :] + bare_v[1:, :]) - dt * fgy
+        phi = self._solve_pressure(divergence(fx, fy, dx, dy) / dt)
+        cgx, cgy = cell_gradient(phi, dx, dy)
+        fgx, fgy = face_gradient(phi, dx, dy)
+        fx[:, 1:-1] -= dt * fgx
+        fy[1:-1, :] -= dt * fgy
+        self.u = u_star - dt * cgx
+        self.v = v_star - dt * cgy
+        self.p = self.p + phi
+        self.fx, self.fy = fx, fy
+
+    def _implicit_solvers(self) -> list[CrankNicolson]:
+        solvers = [self.heat] if self.with_temperature else []
+        if self.with_flow:
+            solvers += [self.momentum_u] + (
+                [self.momentum_v] * (self.momentum_v is not self.momentum_u)
+            )
+        return solvers
+
+    def factorisations(self) -> int:
+        return sum(s.factorisations for s in self._implicit_solvers()) + int(self.with_flow)
+
+    def factorisation_seconds(self) -> float:
+        return (
+            sum(s.factorisation_seconds for s in self._implicit_solvers()) + self.pressure_seconds
+        )
+
+    def divergence_max(self) -> float:
+        return float(np.max(np.abs(divergence(self.fx, self.fy, self.dx, self.dy))))
