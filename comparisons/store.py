@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from comparisons.solvers import code_entry_modules, solver_names
 from mps import provenance
 from mps.io import atomic_write_text, read_run
 from mps.scene import Scene, loads_scene
@@ -155,8 +156,11 @@ def canonical_options(solver: str, options: Mapping[str, Any]) -> str:
 
 def entry_modules(solver: str) -> tuple[str, ...]:
     """The modules whose import closure computes `solver`'s runs (the one place the store
-    learns them). Built-in solvers have their own; any other name (a solver registered at
-    run time) gets all built-in entry modules (see mps.provenance.solver_entry_modules)."""
+    learns them): the solver registry's run entry for a registered solver; any other name
+    (a solver registered at run time, e.g. in tests) gets all built-in entry modules (see
+    mps.provenance.solver_entry_modules)."""
+    if solver in solver_names():
+        return code_entry_modules(solver)
     return provenance.solver_entry_modules(solver)
 
 

@@ -3,7 +3,7 @@ itself through others.
 
 The graph is read statically: every module's source is parsed with `ast`, and every import
 counts, also one inside a function (a lazy import is still a dependency: it runs whenever that
-function does). `from pkg import name` is an edge to the module pkg.name when that is a module,
+function does); an import under `if TYPE_CHECKING:` never runs and does not count. `from pkg import name` is an edge to the module pkg.name when that is a module,
 else to pkg; importing pkg.sub also imports every package above it (their __init__ runs first),
 except the importer's own packages, which are loaded before the importer can run.
 """
@@ -45,10 +45,28 @@ def _ancestors(name: str) -> list[str]:
     return [".".join(parts[:i]) for i in range(1, len(parts))]
 
 
-def _imported_names(module: str, is_package: bool, tree: ast.AST, known: set[str]):
-    """(imported module, line) for every import statement anywhere in a module's tree."""
-    package = module if is_package else module.rpartition(".")[0]
+def _type_checking_only(tree: ast.AST) -> set[int]:
+    """ids of the import nodes under `if TYPE_CHECKING:`: read by type checkers only, never
+    executed, so they load nothing and can close no cycle."""
+    guarded: set[int] = set()
     for node in ast.walk(tree):
+        if isinstance(node, ast.If):
+            test = node.test
+            name = test.id if isinstance(test, ast.Name) else getattr(test, "attr", None)
+            if name == "TYPE_CHECKING":
+                for stmt in node.body:
+                    guarded.update(id(sub) for sub in ast.walk(stmt))
+    return guarded
+
+
+def _imported_names(module: str, is_package: bool, tree: ast.AST, known: set[str]):
+    """(imported module, line) for every executed import statement anywhere in a module's
+    tree (inside functions too; not those under `if TYPE_CHECKING:`)."""
+    package = module if is_package else module.rpartition(".")[0]
+    skipped = _type_checking_only(tree)
+    for node in ast.walk(tree):
+        if id(node) in skipped:
+            continue
         if isinstance(node, ast.Import):
             for alias in node.names:
                 yield alias.name, node.lineno

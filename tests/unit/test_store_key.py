@@ -119,7 +119,8 @@ def test_hashing_imports_none_of_the_hashed_modules():
 def test_edits_outside_the_closures_keep_the_keys(tree):
     before = keys(tree)
     cli = cli_module(tree)
-    outside = (cli, "mps.progress", "mps.timing", "mps.bench", "reference.bench")
+    outside = (cli, "mps.progress", "mps.timing", "comparisons.bench_mps")
+    outside += ("comparisons.bench_reference",)
     outside += ("comparisons.studies.arrangement", "comparisons.store", "comparisons.executor")
     closures = module_closure(MPS, root=tree) + module_closure(PROJECTION, root=tree)
     assert not set(outside) & set(closures)
@@ -137,7 +138,7 @@ def test_moving_a_file_nothing_in_the_closures_imports_keeps_the_keys(tree):
     cli = source_of(tree, cli_module(tree))
     other_package = "comparisons" if cli.parent.name == "mps" else "mps"
     cli.rename(tree / other_package / "cli.py")
-    (tree / "mps" / "bench.py").rename(tree / "reference" / "mps_bench.py")
+    (tree / "comparisons" / "bench_mps.py").rename(tree / "reference" / "mps_bench.py")
     assert keys(tree) == before
 
 
@@ -151,7 +152,7 @@ def test_a_kernel_edit_changes_the_mps_key_only(tree):
 
 def test_a_projection_edit_changes_the_projection_key_only(tree):
     before = keys(tree)
-    change_one_character(tree / "reference" / "projection.py")
+    change_one_character(tree / "reference" / "projection" / "mac_kernels.py")
     after = keys(tree)
     assert after["projection"] != before["projection"]
     assert after["mps"] == before["mps"]
@@ -187,8 +188,8 @@ def test_a_moved_entry_module_with_unchanged_content_keeps_its_key(tree):
     # Names and paths are not hashed: the entry module's importers (the solver registry and
     # the executor) are outside the closure, so moving it changes no content in the closure.
     before = keys(tree)
-    (tree / "reference" / "projection.py").rename(tree / "reference" / "projection_solver.py")
-    assert code_hash(("reference.projection_solver",), root=tree) == before["projection"]
+    (tree / "mps" / "run.py").rename(tree / "mps" / "run_particles.py")
+    assert code_hash(("mps.run_particles",), root=tree) == before["mps"]
 
 
 def test_a_moved_imported_module_changes_the_key_through_its_importers_only(tree):
@@ -198,7 +199,7 @@ def test_a_moved_imported_module_changes_the_key_through_its_importers_only(tree
     before_keys = keys(tree)
     (tree / "reference" / "grid.py").rename(tree / "reference" / "grid_problem.py")
     importers = [p for p in tree.rglob("*.py") if "from reference.grid import" in p.read_text()]
-    assert tree / "reference" / "projection.py" in importers
+    assert tree / "reference" / "projection" / "run.py" in importers
     for path in importers:
         path.write_text(
             path.read_text().replace(
@@ -208,7 +209,12 @@ def test_a_moved_imported_module_changes_the_key_through_its_importers_only(tree
     after = closure_digests(PROJECTION, root=tree)
     assert after["reference.grid_problem"] == before["reference.grid"]
     changed = set(before.values()) ^ set(after.values())
-    assert changed == {before["reference.projection"], after["reference.projection"]}
+    importer_modules = [
+        ".".join(p.relative_to(tree).with_suffix("").parts) for p in importers
+    ]
+    in_closure = [m for m in importer_modules if m in before]
+    assert in_closure
+    assert changed == {before[m] for m in in_closure} | {after[m] for m in in_closure}
     assert keys(tree)["projection"] != before_keys["projection"]
     assert keys(tree)["mps"] == before_keys["mps"]
 
@@ -283,3 +289,14 @@ def test_store_keys_use_the_solvers_entry_modules():
 def test_bad_entry_modules_are_named(entries, message):
     with pytest.raises(CodeClosureError, match=message):
         code_hash(entries)
+
+
+def test_the_registry_and_the_run_files_name_the_same_entry_modules():
+    # Run files record mps.provenance's hash (mps cannot read the registry above it); the
+    # store keys on the registry's entry modules. Both must name the same code.
+    from comparisons.solvers import code_entry_modules, solver_names
+
+    assert set(solver_names()) == set(provenance.SOLVER_ENTRY_MODULES)
+    for name in solver_names():
+        assert code_entry_modules(name) == provenance.SOLVER_ENTRY_MODULES[name]
+        assert store.code_hash_of(name) == provenance.solver_code_hash(name)
