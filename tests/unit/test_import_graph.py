@@ -3,9 +3,10 @@ itself through others.
 
 The graph is read statically: every module's source is parsed with `ast`, and every import
 counts, also one inside a function (a lazy import is still a dependency: it runs whenever that
-function does); an import under `if TYPE_CHECKING:` never runs and does not count. `from pkg import name` is an edge to the module pkg.name when that is a module,
-else to pkg; importing pkg.sub also imports every package above it (their __init__ runs first),
-except the importer's own packages, which are loaded before the importer can run.
+function does); an import under `if TYPE_CHECKING:` never runs and does not count.
+`from pkg import name` is an edge to the module pkg.name when that is a module, else to pkg;
+importing pkg.sub also imports every package above it (their __init__ runs first), except the
+importer's own packages, which are loaded before the importer can run.
 """
 
 from __future__ import annotations

@@ -209,9 +209,7 @@ def test_a_moved_imported_module_changes_the_key_through_its_importers_only(tree
     after = closure_digests(PROJECTION, root=tree)
     assert after["reference.grid_problem"] == before["reference.grid"]
     changed = set(before.values()) ^ set(after.values())
-    importer_modules = [
-        ".".join(p.relative_to(tree).with_suffix("").parts) for p in importers
-    ]
+    importer_modules = [".".join(p.relative_to(tree).with_suffix("").parts) for p in importers]
     in_closure = [m for m in importer_modules if m in before]
     assert in_closure
     assert changed == {before[m] for m in in_closure} | {after[m] for m in in_closure}
