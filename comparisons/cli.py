@@ -4,7 +4,7 @@ Bad input exits with code 2 and one line naming what was wrong; a run that
 blows up exits with code 3 after writing its last good state. The solvers come
 from the registry, comparisons.solvers; their modules are imported only when
 used (FiPy parses sys.argv on import, so it is never imported while our own
-arguments are in sys.argv: see reference/fipy_solver.py). A run from
+arguments are in sys.argv: see reference/fipy_solver/fipy_import.py). A run from
 arrangement "relaxed" makes that arrangement first if it is not stored yet.
 """
 

@@ -104,7 +104,7 @@ def make_relaxed_arrangement(
     steady = steadiness(ds)
     if max(steady.values()) > tolerance:
         # Keep the unsteady run's diagnostics for inspection before refusing it.
-        # (in the cache, never beside a shipped file: mps/**/*.nc is part of the code hash).
+        # (in the cache, never beside a shipped file: mps/data/*.nc is part of the MPS code hash).
         write_run(ds.drop_dims("particle"), cache_dir() / path.with_suffix(".unsteady.nc").name)
         raise RelaxedArrangementError(
             f"benard with {n} particles was not steady by t = {end_time}: relative "

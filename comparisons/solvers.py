@@ -6,7 +6,7 @@ it can raise ("module:Name"), all as text: nothing here imports a solver. A solv
 module is imported only when that solver is used, so `mpsbench --help` lists the
 solvers without loading any, and FiPy, which parses sys.argv on import, is never
 imported while the command line's own arguments are in sys.argv (see
-reference/fipy_solver.py, which also hides them while it imports FiPy).
+reference/fipy_solver/fipy_import.py, which also hides them while it imports FiPy).
 
 Two calling conventions, by the layout of the run the solver returns:
 - PARTICLES (mps): run(scene, MPSOptions, out=path, progress=..., resume=...), which

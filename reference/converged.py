@@ -15,7 +15,7 @@ next to the O(h^2) differences it measures). Block means (2 x 2, 4 x 4) are
 available as `restriction="block_mean"`, but a block mean is a cell average,
 not a point value: it differs from the coarse cell-centre value by
 O(H_coarse^2) with a constant that depends on the block size, which pollutes
-the observed order (measured: see `reference/bench.py` output and the report).
+the observed order (measured: see `comparisons/bench_reference.py` output and the report).
 
 The file is a grid run on the coarsest level's grid: `T`, `u`, `v`, `p` are
 the finest level's fields there, `T_richardson` the extrapolated temperature,

@@ -1,4 +1,4 @@
-"""Numba kernels: the only package of mpsbench that imports numba."""
+"""Numba kernels of the MPS core (the grid references have kernels of their own)."""
 
 # Numba threading for the row-parallel kernels (prange loops). Off: on the shared
 # 2-core machine (load average 5-7 from other jobs) the parallel build measured

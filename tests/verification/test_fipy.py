@@ -1,4 +1,4 @@
-"""Verification of the FiPy finite-volume reference (reference/fipy_solver.py).
+"""Verification of the FiPy finite-volume reference (reference/fipy_solver/).
 
 Analytic solutions from ../shared/REFERENCE_VALUES.md section 2; every bound
 is the measured value (2026-12-14, this machine) times a stated margin.

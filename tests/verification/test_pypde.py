@@ -1,4 +1,4 @@
-"""Verification of the py-pde vorticity-streamfunction reference (reference/pypde_solver.py).
+"""Verification of the py-pde vorticity-streamfunction reference (reference/pypde_solver/).
 
 Analytic solutions (../shared/REFERENCE_VALUES.md section 2), linear onset of
 free-slip convection (section 3) and grid convergence on hot_blob. Every
@@ -205,7 +205,7 @@ def test_step_lands_on_every_event_time():
 
 @pytest.mark.slow
 def test_hot_blob_converges_to_the_projection_solver():
-    """hot_blob at t = 0.005 against the projection solver (reference/projection.py).
+    """hot_blob at t = 0.005 against the projection solver (reference/projection/).
 
     Measured RMS error of T against projection at 200: 5.18e-3 (50), 1.23e-3 (100):
     order 2.07; pypde 200 vs projection 200 on the same cells: 2.85e-4 (2.46e-4 at
