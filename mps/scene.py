@@ -25,6 +25,7 @@ from mps.scene_model import CompositionRegion, InitialTemperature, Perturbation,
 from mps.scene_schema import (
     INSULATED,
     PROFILE_KEYS,
+    REGION_KEYS,
     WALL_NAMES,
     SceneError,
     finite_number,
@@ -142,7 +143,7 @@ def scene_from_dict(data: Mapping[str, Any]) -> Scene:
     for k, entry in enumerate(comp):
         _check_keys(entry, {"region", "buoyancy_ratio"}, f"composition[{k}]")
         region = entry.get("region", {})
-        _check_keys(region, {"x_min", "x_max", "y_min", "y_max"}, f"composition[{k}].region")
+        _check_keys(region, set(REGION_KEYS), f"composition[{k}].region")
         if "buoyancy_ratio" not in entry:
             raise scene_error(f"composition[{k}].buoyancy_ratio", None, "is required")
         regions.append(

@@ -58,15 +58,48 @@ class InitialTemperature:
 
 @dataclass(frozen=True)
 class CompositionRegion:
-    """Heavy fluid (C = 1) in the box x_min <= x <= x_max, y_min <= y <= y_max."""
+    """Material C = 1 in x_min <= x <= x_max, y_min <= y <= y_top(x), where the top is the
+    interface y_top(x) = y_max + amplitude cos(2 pi x / wavelength) (flat when amplitude is
+    0). With smoothing w > 0, C falls from 1 to 0 across y_top over a band of half-width w
+    (C = (1 + sin(pi s / 2)) / 2 with s = (y_top - y) / w, clipped to [-1, 1]: bounded, C^1,
+    and exactly 0 or 1 outside the band); the other bounds stay sharp. Its sign of
+    buoyancy_ratio says heavy (> 0) or light (< 0) material."""
 
     x_min: float | None = None
     x_max: float | None = None
     y_min: float | None = None
     y_max: float | None = None
     buoyancy_ratio: float = 0.0
+    amplitude: float = 0.0
+    wavelength: float | None = None
+    smoothing: float = 0.0
+
+    def interface_height(self, x: np.ndarray) -> np.ndarray | float | None:
+        """y_top(x): the upper boundary (None when the region has no y_max)."""
+        if self.y_max is None:
+            return None
+        if self.amplitude == 0.0:
+            return self.y_max
+        assert self.wavelength is not None  # validate() requires it with an amplitude
+        return self.y_max + self.amplitude * np.cos(2.0 * np.pi * x / self.wavelength)
 
     def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Sharp membership: below the interface (at its mid-level when smoothed)."""
+        inside = self._within_other_bounds(x, y)
+        top = self.interface_height(x)
+        if top is not None:
+            inside &= y <= top
+        return inside
+
+    def fraction(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """C of this region at (x, y), in [0, 1]."""
+        if self.smoothing == 0.0:
+            return self.contains(x, y).astype(np.float64)
+        s = np.clip((self.interface_height(x) - y) / self.smoothing, -1.0, 1.0)
+        ramp = 0.5 * (1.0 + np.sin(0.5 * np.pi * s))
+        return np.where(self._within_other_bounds(x, y), ramp, 0.0)
+
+    def _within_other_bounds(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         inside = np.ones(np.broadcast(x, y).shape, dtype=bool)
         if self.x_min is not None:
             inside &= x >= self.x_min
@@ -74,8 +107,6 @@ class CompositionRegion:
             inside &= x <= self.x_max
         if self.y_min is not None:
             inside &= y >= self.y_min
-        if self.y_max is not None:
-            inside &= y <= self.y_max
         return inside
 
 
@@ -148,12 +179,16 @@ class Scene:
         return np.asarray(T, dtype=np.float64)
 
     def initial_C(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Heavy-fluid indicator (1.0 inside any composition region, else 0.0)."""
+        """Material fraction: 1.0 inside any composition region, 0.0 outside, in between
+        only across a smoothed interface (the largest over overlapping regions)."""
         x = np.asarray(x, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
         C = np.zeros(np.broadcast(x, y).shape)
         for region in self.composition:
-            C[region.contains(x, y)] = 1.0
+            if region.smoothing == 0.0:
+                C[region.contains(x, y)] = 1.0
+            else:
+                C = np.maximum(C, region.fraction(x, y))
         return C
 
     def conductive_walls(self) -> tuple[str, str]:

@@ -25,6 +25,14 @@ PROFILE_KEYS: dict[str, dict[str, Any]] = {
     "hot_blob": {"value": 1.0, "center": (0.5, 0.3), "r_inner": 0.17, "r_outer": 0.23},
 }
 CALLABLE_PROFILE = "callable"
+# Keys of a composition region: the box bounds, and the cosine interface on its top
+# (y_max + amplitude cos(2 pi x / wavelength)) with its smoothing half-width.
+REGION_BOUNDS = ("x_min", "x_max", "y_min", "y_max")
+REGION_INTERFACE = ("amplitude", "wavelength", "smoothing")
+REGION_KEYS = REGION_BOUNDS + REGION_INTERFACE
+# A flat, sharp top unless told otherwise (the writer leaves defaults out, so a scene that
+# uses none of the interface keys keeps its TOML text).
+REGION_DEFAULTS = {"amplitude": 0.0, "wavelength": None, "smoothing": 0.0}
 
 
 class SceneError(ValueError):
@@ -77,7 +85,7 @@ def validate(scene: Scene) -> None:
     for k, region in enumerate(scene.composition):
         key = f"composition[{k}]"
         bounds = {}
-        for b in ("x_min", "x_max", "y_min", "y_max"):
+        for b in REGION_BOUNDS:
             value = getattr(region, b)
             if value is not None:
                 bounds[b] = finite_number(f"{key}.region.{b}", value)
@@ -94,6 +102,7 @@ def validate(scene: Scene) -> None:
                 bounds,
                 f"must cover part of the domain [0, {scene.Lx}] x [0, {scene.Ly}]",
             )
+        _validate_interface(scene, key, region, lo_y)
         ratios.add(finite_number(f"{key}.buoyancy_ratio", region.buoyancy_ratio))
     if len(ratios) > 1:
         raise scene_error(
@@ -116,6 +125,41 @@ def validate(scene: Scene) -> None:
         previous = t
     if finite_number("time.diagnostics_interval", scene.diagnostics_interval) <= 0.0:
         raise scene_error("time.diagnostics_interval", scene.diagnostics_interval, "must be > 0")
+
+
+def _validate_interface(scene: Scene, key: str, region: Any, lo_y: float) -> None:
+    """The cosine interface on a region's top: inside the box, thinner than the layer."""
+    amplitude = finite_number(f"{key}.region.amplitude", region.amplitude)
+    smoothing = finite_number(f"{key}.region.smoothing", region.smoothing)
+    if region.wavelength is not None:
+        if finite_number(f"{key}.region.wavelength", region.wavelength) <= 0.0:
+            raise scene_error(f"{key}.region.wavelength", region.wavelength, "must be > 0")
+    if smoothing < 0.0:
+        raise scene_error(f"{key}.region.smoothing", smoothing, "must be >= 0 (0: sharp)")
+    if amplitude == 0.0 and smoothing == 0.0:
+        return
+    if region.y_max is None:
+        raise scene_error(
+            f"{key}.region.y_max",
+            None,
+            "is required with an amplitude or smoothing (the interface's mean height)",
+        )
+    if amplitude != 0.0 and region.wavelength is None:
+        raise scene_error(f"{key}.region.wavelength", None, "is required with an amplitude")
+    thickness = region.y_max - lo_y
+    if abs(amplitude) >= thickness:
+        raise scene_error(
+            f"{key}.region.amplitude",
+            amplitude,
+            f"|amplitude| must be < the layer thickness y_max - y_min = {thickness:g}",
+        )
+    if region.y_max + abs(amplitude) >= scene.Ly:
+        raise scene_error(
+            f"{key}.region.y_max",
+            region.y_max,
+            f"the interface y_max + |amplitude| = {region.y_max + abs(amplitude):g} must lie "
+            f"below the top of the box (Ly = {scene.Ly:g})",
+        )
 
 
 def _check_modes(key: str, modes: Any, allow_zero: bool = False) -> None:

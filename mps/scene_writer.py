@@ -6,7 +6,7 @@ import math
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
-from mps.scene_schema import CALLABLE_PROFILE, SceneError
+from mps.scene_schema import CALLABLE_PROFILE, REGION_DEFAULTS, REGION_KEYS, SceneError
 
 if TYPE_CHECKING:
     from mps.scene_model import Scene
@@ -42,8 +42,8 @@ def scene_to_dict(scene: Scene) -> dict[str, Any]:
             {
                 "region": {
                     b: getattr(r, b)
-                    for b in ("x_min", "x_max", "y_min", "y_max")
-                    if getattr(r, b) is not None
+                    for b in REGION_KEYS
+                    if getattr(r, b) is not None and getattr(r, b) != REGION_DEFAULTS.get(b)
                 },
                 "buoyancy_ratio": r.buoyancy_ratio,
             }

@@ -161,3 +161,23 @@ def test_an_unavailable_solver_is_bad_input(tmp_path, monkeypatch, capsys):
     assert cli.main(argv) == 2
     error = capsys.readouterr().err
     assert "--solver pypde: not available in this installation (ModuleNotFoundError" in error
+
+
+def test_a_bad_interface_exits_2_and_writes_nothing(tmp_path):
+    from mps.scene import builtin_scene_text
+
+    scene = tmp_path / "bad_interface.toml"
+    scene.write_text(
+        builtin_scene_text("heavy_layer").replace(
+            "region = { y_max = 0.1 }",
+            "region = { y_max = 0.1, amplitude = 0.1, wavelength = 2.0 }",
+        )
+    )
+    out = tmp_path / "run.nc"
+    result = run_cli("run", str(scene), "--solver", "projection", "--grid", "8", "--out", str(out))
+    assert result.returncode == 2, result.stderr
+    assert "composition[0].region.amplitude = 0.1: |amplitude| must be < the layer" in (
+        result.stderr
+    )
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad_interface.toml"]

@@ -192,3 +192,95 @@ def test_scene_is_frozen():
     scene = load_scene("hot_blob")
     with pytest.raises(AttributeError):
         scene.Ra = 1.0  # type: ignore[misc]
+
+
+# A light layer under a cosine interface: van Keken et al. (1997) case 1a's geometry.
+COSINE_LAYER = (
+    HOT_BLOB_TEXT.replace("Lx = 1.0", "Lx = 0.9142")
+    + "\n[[composition]]\n"
+    + "region = { y_max = 0.2, amplitude = 0.02, wavelength = 1.8284 }\n"
+    + "buoyancy_ratio = -1.0\n"
+)
+
+
+def cosine_layer(**region: float) -> Scene:
+    text = COSINE_LAYER
+    if region:
+        items = ", ".join(f"{k} = {v}" for k, v in region.items())
+        text = text.replace("y_max = 0.2, amplitude = 0.02, wavelength = 1.8284", items)
+    return loads_scene(text)
+
+
+def test_cosine_interface_region_round_trips_and_marks_the_layer():
+    scene = cosine_layer()
+    region = scene.composition[0]
+    assert (region.y_max, region.amplitude, region.wavelength) == (0.2, 0.02, 1.8284)
+    assert scene.buoyancy_ratio == -1.0  # light material: Ra B < 0 is allowed
+    assert loads_scene(scene.to_toml()) == scene
+    # y_top(x) = 0.2 + 0.02 cos(2 pi x / 1.8284): 0.22 at x = 0, 0.18 at x = 0.9142.
+    x = np.array([0.0, 0.0, 0.9142, 0.9142, 0.4571, 0.4571])
+    y = np.array([0.219, 0.221, 0.179, 0.181, 0.199, 0.201])
+    np.testing.assert_array_equal(scene.initial_C(x, y), [1, 0, 1, 0, 1, 0])
+
+
+def test_a_flat_sharp_region_keeps_its_toml_text():
+    # The interface keys are left out at their defaults, so scenes that do not use them
+    # (and the run keys made from their text) are unchanged.
+    text = load_scene("heavy_layer").to_toml()
+    block = text[text.index("[[composition]]") : text.index("[time]")]
+    assert block == "[[composition]]\nregion = { y_max = 0.1 }\nbuoyancy_ratio = 0.7\n\n"
+
+
+def test_smoothed_interface_is_bounded_and_exact_outside_its_band():
+    scene = cosine_layer(y_max=0.2, amplitude=0.02, wavelength=1.8284, smoothing=0.01)
+    x = np.linspace(0.0, 0.9142, 41)[:, None] * np.ones((1, 201))
+    y = np.linspace(0.0, 1.0, 201)[None, :] * np.ones((41, 1))
+    C = scene.initial_C(x, y)
+    assert C.min() == 0.0 and C.max() == 1.0
+    top = 0.2 + 0.02 * np.cos(2 * np.pi * x / 1.8284)
+    np.testing.assert_array_equal(C[y <= top - 0.01], 1.0)
+    np.testing.assert_array_equal(C[y >= top + 0.01], 0.0)
+    band = np.abs(y - top) < 0.0099  # inside the band (its edges are C = 0 or 1 exactly)
+    assert np.all((C[band] > 0.0) & (C[band] < 1.0))
+    np.testing.assert_allclose(scene.initial_C([0.0], [0.22]), [0.5], rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize(
+    "region, message",
+    [
+        (
+            {"y_max": 0.99, "amplitude": 0.02, "wavelength": 1.8284},
+            r"composition\[0\].region.y_max = 0.99: the interface y_max \+ \|amplitude\| = "
+            r"1.01 must lie below the top of the box",
+        ),
+        (
+            {"y_max": 0.2, "amplitude": 0.2, "wavelength": 1.8284},
+            r"composition\[0\].region.amplitude = 0.2: \|amplitude\| must be < the layer "
+            r"thickness y_max - y_min = 0.2",
+        ),
+        (
+            {"y_max": 0.2, "amplitude": 0.02, "wavelength": 0.0},
+            r"composition\[0\].region.wavelength = 0.0: must be > 0",
+        ),
+        (
+            {"y_max": 0.2, "amplitude": 0.02, "wavelength": -1.0},
+            r"composition\[0\].region.wavelength = -1.0: must be > 0",
+        ),
+        (
+            {"y_max": 0.2, "smoothing": -0.01},
+            r"composition\[0\].region.smoothing = -0.01: must be >= 0 \(0: sharp\)",
+        ),
+        (
+            {"y_max": 0.2, "amplitude": 0.02},
+            r"composition\[0\].region.wavelength = None: is required with an amplitude",
+        ),
+        (
+            {"y_min": 0.5, "amplitude": 0.02, "wavelength": 1.0},
+            r"composition\[0\].region.y_max = None: is required with an amplitude",
+        ),
+        ({"y_max": 0.2, "bumpiness": 1.0}, r"composition\[0\].region.bumpiness = 1.0: unknown"),
+    ],
+)
+def test_bad_interface_is_a_named_error(region, message):
+    with pytest.raises(SceneError, match=message):
+        cosine_layer(**region)
