@@ -1,6 +1,6 @@
 """Particle values onto a grid of cell centres, and each method's own error.
 
-Three methods (issue 6, must 1):
+Three methods:
 - ``"shepard-mps"``: Shepard average with the MPS weight w(r) = r_e/r - 1 (r < r_e,
   r_e = 2.1 l0 by default), sum w f / sum w. A grid point that coincides with a
   particle takes that particle's value (the weight is infinite there).
@@ -31,6 +31,7 @@ from scipy.interpolate import LinearNDInterpolator
 from scipy.spatial import cKDTree
 
 from mps.io import KIND_FLUID, scene_of
+from mps.scene import load_scene
 
 METHODS = ("shepard-mps", "sph-wendland", "linear")
 DEFAULT_RE = 2.1  # MPS weight radius for everything but the Laplacian, in units of l0
@@ -331,8 +332,6 @@ def time_index(times: np.ndarray, t: float, name: str = "time") -> int:
 def analytic_field(name: str) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
     """The analytic test fields on the unit square: the seed's hot_blob initial T, sin.sin."""
     if name == "hot_blob":
-        from mps.scene import load_scene
-
         scene = load_scene("hot_blob")
         return scene.initial_T
     if name == "sin_sin":

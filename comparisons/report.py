@@ -13,9 +13,13 @@ import time
 from pathlib import Path
 from typing import Any
 
+from comparisons.interpolate import interpolation_error_table
 from comparisons.store import RunStore
-from comparisons.studies.arrangement import FIGURE_TIMES, StudyResult, _write_csv
 from comparisons.studies.arrangement import run_study as run_arrangement_study
+from comparisons.studies.common import FIGURE_TIMES, StudyResult, format_order, write_csv
+from comparisons.studies.heavy_layer_numbers import BENARD_REFERENCES, steady_differences
+from comparisons.studies.measures import FLOOR_MARGIN
+from comparisons.studies.method_variants import DEFAULT_NAME
 from mps.io import atomic_write_text
 from mps.provenance import code_version, library_versions, machine
 
@@ -24,12 +28,9 @@ OPTIONAL_STUDIES = ("heavy_layer", "convergence", "pareto", "stability", "varian
 
 
 def interpolation_section(quick: bool, out_dir: Path) -> StudyResult:
-    from comparisons.interpolate import interpolation_error_table
-
     counts = (625, 2500, 10000) if quick else (625, 2500, 10000, 40000)
     rows = interpolation_error_table(counts=counts)
-    path = out_dir / "interpolation_floor.csv"
-    _write_csv(path, rows)
+    path = write_csv(out_dir / "interpolation_floor.csv", rows)
     methods = sorted({r["method"] for r in rows})
     lines = [
         "## The interpolation floor",
@@ -90,7 +91,7 @@ def study_answers(sections: list[StudyResult]) -> str:
     conv = by_name.get("convergence", {})
     if conv.get("orders"):
         fits = "; ".join(
-            f"{name}: {slope:.2f}" + ("" if not math.isfinite(se) else f" +- {se:.2f}")
+            f"{name}: {format_order(slope, se, '+-')}"
             for name, (slope, se) in conv["orders"].items()
         )
         lines.append(
@@ -109,8 +110,6 @@ def study_answers(sections: list[StudyResult]) -> str:
             f"(first one included): {counts_text}."
         )
     if heavy.get("steady"):
-        from comparisons.studies.heavy_layer import BENARD_REFERENCES, steady_differences
-
         mps_rows = [
             f"{solver}: Nu {dnu:+.1%}, vrms {dv:+.1%}"
             for solver, (dnu, dv) in steady_differences(heavy["steady"]).items()
@@ -156,17 +155,10 @@ def study_answers(sections: list[StudyResult]) -> str:
     return "\n".join(lines) + ("\n" if lines else "")
 
 
-def _fmt_order(slope: float, stderr: float) -> str:
-    return f"{slope:.2f}" + ("" if not math.isfinite(stderr) else f" +- {stderr:.2f}")
-
-
 def at_particles_orders_line(conv_numbers: dict[str, Any], variants: dict[str, Any]) -> str:
     """One answer line: the observed orders on the at-particles error (the converged reference
     sampled at the fluid particles), the seed's method against the variant with the highest,
     from the variants study's summary (last error time) and the convergence study's fits."""
-    from comparisons.studies.convergence import FLOOR_MARGIN
-    from comparisons.studies.variants import DEFAULT_NAME
-
     parts = []
     summary = variants.get("summary") or []
     # The per-time at-particles orders: "order_at_particles_t<t>" (the stderr, counts and
@@ -185,7 +177,7 @@ def at_particles_orders_line(conv_numbers: dict[str, Any], variants: dict[str, A
                 )
             counts = row.get(f"order_at_particles_counts_t{t}", "").replace(" ", ", ")
             se = row.get(f"order_at_particles_stderr_t{t}", math.nan)
-            return f"{_fmt_order(slope, se)} (N = {counts})"
+            return f"{format_order(slope, se, '+-')} (N = {counts})"
 
         seed = next((r for r in summary if r["variant"] == DEFAULT_NAME), None)
         others = [r for r in summary if r is not seed and math.isfinite(r[key])]
@@ -199,7 +191,9 @@ def at_particles_orders_line(conv_numbers: dict[str, Any], variants: dict[str, A
     if conv_orders:
         parts.append(
             "convergence study (default options): "
-            + "; ".join(f"{name}: {_fmt_order(s, se)}" for name, (s, se) in conv_orders.items())
+            + "; ".join(
+                f"{name}: {format_order(s, se, '+-')}" for name, (s, se) in conv_orders.items()
+            )
         )
     if not parts:
         return ""

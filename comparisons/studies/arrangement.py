@@ -8,9 +8,8 @@ grid-converged reference. Every number comes from stored run files.
 
 from __future__ import annotations
 
-import csv
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,39 +17,32 @@ import numpy as np
 import xarray as xr
 
 from comparisons import metrics
-from comparisons.executor import outcomes, run_specs
 from comparisons.interpolate import time_index
-from comparisons.plots import style_unit_panel
+from comparisons.mismatch import field_mismatch, mismatch_over_time
+from comparisons.plots import new_figure, save_figure, style_unit_panel
 from comparisons.store import RunSpec, RunStore
+from comparisons.studies.common import (
+    FIGURE_TIMES,
+    FULL_LEVELS,
+    OUTPUT_STEP,
+    QUICK_LEVELS,
+    StudyResult,
+    converged_reference,
+    execute_specs,
+    mps_spec,
+    read_results,
+    run_wall_time,
+    study_scene,
+    study_start,
+    tables_line,
+    write_csv,
+)
+from comparisons.studies.failures import failed_records_block
+from comparisons.studies.measures import METHOD
 from mps.io import KIND_FLUID, read_run
-from mps.scene import Scene, load_scene
+from mps.relaxed import relaxed_available
 
-FIGURE_TIMES = (0.0025, 0.005)
-# The interpolation every mismatch of this study uses: linear (Delaunay) has the lowest
-# own error of the three (reports/interpolation_floor.csv), so it resolves the smallest mismatch.
-METHOD = "linear"
 REFERENCE_SOLVERS = ("projection", "fipy", "pypde")
-
-
-@dataclass
-class StudyResult:
-    """What a study hands to the report: markdown, figures, tables and headline numbers."""
-
-    name: str
-    markdown: str
-    figures: list[Path] = field(default_factory=list)
-    tables: list[Path] = field(default_factory=list)
-    numbers: dict[str, Any] = field(default_factory=dict)
-
-
-def study_start(
-    command: str, quick: bool, out_dir: Path, store: RunStore | None
-) -> tuple[RunStore, str]:
-    """Every study's start: the run store (a new one unless given), `out_dir` made, and the
-    command that regenerates the study (`command` plus its quick flag)."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    quick_flag = " QUICK=1" if command.startswith("make ") else " --quick"
-    return store or RunStore(), command + (quick_flag if quick else "")
 
 
 @dataclass(frozen=True)
@@ -58,27 +50,17 @@ class ArrangementPlan:
     particles: int
     grid: int
     converged_levels: tuple[int, int, int]
-    output_step: float = 0.0005
+    output_step: float = OUTPUT_STEP
 
 
 def plan(quick: bool) -> ArrangementPlan:
     if quick:
-        return ArrangementPlan(particles=2500, grid=100, converged_levels=(50, 100, 200))
-    return ArrangementPlan(particles=2500, grid=200, converged_levels=(200, 400, 800))
-
-
-def study_scene(step: float) -> Scene:
-    """hot_blob with snapshots every `step`, so mismatch can be followed over time."""
-    scene = load_scene("hot_blob")
-    n = round(scene.end_time / step)
-    outputs = tuple(float(round(k * step, 12)) for k in range(n + 1))
-    return scene.replace(output_times=outputs)
+        return ArrangementPlan(particles=2500, grid=100, converged_levels=QUICK_LEVELS)
+    return ArrangementPlan(particles=2500, grid=200, converged_levels=FULL_LEVELS)
 
 
 def arrangement_a() -> tuple[str, str]:
     """The name used for the seed's arrangement (a), and a note for the report."""
-    from mps.relaxed import relaxed_available
-
     if relaxed_available(2500):
         return "relaxed", "arrangement (a) is the relaxed Benard arrangement"
     return (
@@ -86,30 +68,6 @@ def arrangement_a() -> tuple[str, str]:
         "arrangement (a) is stood in for by a jittered lattice (0.1 l0, seed 0): the relaxed "
         "Benard arrangement is not available in this build",
     )
-
-
-def mps_spec(scene: Scene, particles: int, arrangement: str, label: str) -> RunSpec:
-    from mps.options import MPSOptions
-
-    options = MPSOptions.from_dict({"particles": particles, "arrangement": arrangement})
-    return RunSpec("mps", scene, options.to_dict(), label=label)
-
-
-def converged_reference(levels: tuple[int, int, int], root: Path, progress: bool) -> Path | None:
-    """The grid-converged hot_blob reference, made once per levels and solver code."""
-    try:
-        from reference.converged import make_converged_reference
-    except ImportError:
-        return None
-    from mps.provenance import solver_code_hash
-
-    path = (
-        root / "converged" / f"hot_blob-{'-'.join(map(str, levels))}-"
-        f"{solver_code_hash('projection')}.nc"
-    )
-    if not path.exists():
-        make_converged_reference(path, levels=levels, progress=progress)
-    return path
 
 
 # --------------------------------------------------------------------------- figures
@@ -122,9 +80,7 @@ def _particles_at(ds: xr.Dataset, t: float) -> tuple[np.ndarray, np.ndarray, np.
 
 
 def figure_arrangements(runs: dict[str, xr.Dataset], out: Path, command: str) -> Path:
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(9, 4.6), constrained_layout=True)
+    fig, axes = new_figure(1, 2, figsize=(9, 4.6), constrained_layout=True)
     for ax, (label, ds) in zip(axes, runs.items()):
         x, y, T = _particles_at(ds, 0.0)
         hot = T >= 0.5
@@ -137,19 +93,14 @@ def figure_arrangements(runs: dict[str, xr.Dataset], out: Path, command: str) ->
         ax.set_ylim(0, 1)
         ax.set_xlabel("x (nondimensional)")
         ax.set_ylabel("y (nondimensional)")
-    fig.suptitle(f"Fig. 1: initial particle arrangements. Regenerate: {command}", fontsize=8)
-    fig.savefig(out, dpi=130)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, "Fig. 1: initial particle arrangements.", command)
 
 
 def figure_temperature(
     mps_runs: dict[str, xr.Dataset], grid_runs: dict[str, xr.Dataset], out: Path, command: str
 ) -> Path:
-    import matplotlib.pyplot as plt
-
     columns = list(mps_runs) + list(grid_runs)
-    fig, axes = plt.subplots(
+    fig, axes = new_figure(
         len(FIGURE_TIMES),
         len(columns),
         figsize=(2.6 * len(columns) + 1.0, 2.6 * len(FIGURE_TIMES) + 0.6),
@@ -184,16 +135,11 @@ def figure_temperature(
             )
     cbar = fig.colorbar(image, ax=axes, shrink=0.8)
     cbar.set_label("T (nondimensional)")
-    fig.suptitle(f"Fig. 2: temperature. Regenerate: {command}", fontsize=8)
-    fig.savefig(out, dpi=130)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, "Fig. 2: temperature.", command)
 
 
 def figure_mismatch(series: dict[str, xr.Dataset], floor: float, out: Path, command: str) -> Path:
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4.2), constrained_layout=True)
+    fig, ax = new_figure(figsize=(7, 4.2), constrained_layout=True)
     for label, ds in series.items():
         style = "-" if label.startswith("(a)") else "--"
         ax.plot(ds["time"].values, ds["rms_T"].values, style, marker="o", ms=3, label=label)
@@ -202,10 +148,7 @@ def figure_mismatch(series: dict[str, xr.Dataset], floor: float, out: Path, comm
     ax.set_xlabel("t (nondimensional)")
     ax.set_ylabel("RMS difference of T (nondimensional)")
     ax.legend(fontsize=7)
-    ax.set_title(f"MPS against the references over time. Regenerate: {command}", fontsize=8)
-    fig.savefig(out, dpi=130)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, "MPS against the references over time.", command, axis=ax)
 
 
 # --------------------------------------------------------------------------- numbers
@@ -250,22 +193,11 @@ def run_study(
     }
     for solver in REFERENCE_SOLVERS:
         specs[f"{solver} {p.grid}"] = RunSpec(solver, scene, {"grid": p.grid}, label=solver)
-    paths = dict(
-        zip(
-            specs,
-            run_specs(list(specs.values()), store=store, scheduler=scheduler, progress=progress),
-        )
-    )
-    ok = outcomes(paths.values())
-    failed = {label: path for label, path in paths.items() if not ok[path]}
-    runs = {label: read_run(path) for label, path in paths.items() if ok[path]}
+    runs, failed = read_results(execute_specs(specs, store, scheduler, progress))
     mps_runs = {k: v for k, v in runs.items() if v.attrs["layout"] == "particles"}
     grid_runs = {k: v for k, v in runs.items() if v.attrs["layout"] == "grid"}
-    converged_path = converged_reference(p.converged_levels, store.root, progress)
-    converged = read_run(converged_path) if converged_path else None
-    references = dict(grid_runs)
-    if converged is not None:
-        references["converged"] = converged
+    converged = read_run(converged_reference(p.converged_levels, store.root, progress))
+    references = {**grid_runs, "converged": converged}
 
     figures = []
     if len(mps_runs) == 2:
@@ -279,7 +211,7 @@ def run_study(
     rows: list[dict[str, Any]] = []
     for m_label, m_ds in mps_runs.items():
         for r_label, r_ds in references.items():
-            mm = metrics.mismatch_over_time(m_ds, r_ds, METHOD, grid_n=p.grid)
+            mm = mismatch_over_time(m_ds, r_ds, METHOD, grid_n=p.grid)
             series[f"{m_label.split()[0]} vs {r_label}"] = mm
             for t in mm["time"].values:
                 rows.append(
@@ -299,24 +231,19 @@ def run_study(
         figures.append(
             figure_mismatch(series, floor, out_dir / "fig_mismatch_over_time.png", command)
         )
-    mismatch_csv = out_dir / "arrangement_mismatch.csv"
-    _write_csv(mismatch_csv, rows)
+    mismatch_csv = write_csv(out_dir / "arrangement_mismatch.csv", rows)
 
     metric_rows = []
     for label, ds in runs.items():
         for t in FIGURE_TIMES:
             values = (_particle_fields if label in mps_runs else _grid_fields)(ds, t)
-            values.update(
-                run=label, time=t, wall_time=float(ds.attrs.get("run_wall_time", math.nan))
-            )
+            values.update(run=label, time=t, wall_time=run_wall_time(ds))
             metric_rows.append(values)
-    if converged is not None:
-        for t in FIGURE_TIMES:
-            values = _grid_fields(converged, t)
-            values.update(run="converged", time=t, wall_time=math.nan)
-            metric_rows.append(values)
-    metrics_csv = out_dir / "arrangement_metrics.csv"
-    _write_csv(metrics_csv, metric_rows)
+    for t in FIGURE_TIMES:
+        values = _grid_fields(converged, t)
+        values.update(run="converged", time=t, wall_time=math.nan)
+        metric_rows.append(values)
+    metrics_csv = write_csv(out_dir / "arrangement_metrics.csv", metric_rows)
 
     pairs = reference_pairs(grid_runs)
     numbers = _headline(rows, labels, floor)
@@ -327,9 +254,7 @@ def run_study(
         floor=floor,
         plan=p,
         metric_rows=metric_rows,
-        wall_times={
-            label: float(ds.attrs.get("run_wall_time", math.nan)) for label, ds in runs.items()
-        },
+        wall_times={label: run_wall_time(ds) for label, ds in runs.items()},
     )
     markdown = _markdown(numbers, labels, metric_rows, command)
     return StudyResult("arrangement", markdown, figures, [mismatch_csv, metrics_csv], numbers)
@@ -347,7 +272,7 @@ def reference_pairs(grid_runs: dict[str, xr.Dataset]) -> list[dict[str, Any]]:
                 T = xr.DataArray(
                     a["T"].values[k], dims=("y", "x"), coords={"y": a["y"], "x": a["x"]}
                 )
-                mm = metrics.field_mismatch(T, grid_runs[second], t)
+                mm = field_mismatch(T, grid_runs[second], t)
                 rows.append(
                     {
                         "pair": f"{first} - {second}",
@@ -357,27 +282,6 @@ def reference_pairs(grid_runs: dict[str, xr.Dataset]) -> list[dict[str, Any]]:
                     }
                 )
     return rows
-
-
-def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    from mps.io import atomic_write_text
-
-    if not rows:
-        atomic_write_text(path, "")
-        return
-    import io
-
-    buffer = io.StringIO()
-    fieldnames = list(dict.fromkeys(k for row in rows for k in row))
-    writer = csv.DictWriter(buffer, fieldnames=fieldnames)
-    writer.writeheader()
-    for row in rows:
-        writer.writerow({k: _fmt(v) for k, v in row.items()})
-    atomic_write_text(path, buffer.getvalue())
-
-
-def _fmt(value: Any) -> Any:
-    return f"{value:.6g}" if isinstance(value, float) else value
 
 
 def _headline(rows: list[dict[str, Any]], labels: dict[str, str], floor: float) -> dict:
@@ -424,9 +328,7 @@ def _markdown(numbers: dict, labels: dict[str, str], metric_rows: list[dict], co
             f"| {r['pair']} | {r['time']:g} | {r['rms_T']:.2e} | {r['max_T']:.2e} |"
             for r in numbers["reference_pairs"]
         ]
-    if numbers["failed"]:
-        lines += ["", "Runs that failed (their records are in runs/):", ""]
-        lines += [f"- {k}: `{v}`" for k, v in numbers["failed"].items()]
+    lines += failed_records_block(numbers["failed"])
     lines += [
         "",
         "![Fig. 1](fig1_arrangements.png)",
@@ -448,7 +350,7 @@ def _markdown(numbers: dict, labels: dict[str, str], metric_rows: list[dict], co
         )
     lines += [
         "",
-        f"Tables: `arrangement_mismatch.csv`, `arrangement_metrics.csv`. Regenerate: `{command}`.",
+        tables_line(["arrangement_mismatch.csv", "arrangement_metrics.csv"], command),
         "",
     ]
     return "\n".join(lines)

@@ -1,91 +1,68 @@
-"""Convergence of MPS over particle counts on `hot_blob` (issue 7, must 1).
+"""Convergence of MPS over particle counts on `hot_blob`.
 
 MPS runs at several particle counts N (spacing l0 = 1/sqrt(N) on the unit
 square) for arrangements (a) relaxed, (b) lattice and a jittered lattice, and
 the grid references at several cells per side, all measured against the
 grid-converged reference (`reference.converged`, shared with the arrangement
-study) at t = 0.0025 and 0.005. The observed order is the least-squares slope
-of log(error) against log(l0) (and against log N), with its standard error.
-
-Errors of particle runs: `comparisons.metrics.mismatch_over_time` with the
-"linear" interpolation (Delaunay, piecewise linear) onto the reference's own
-cell centres: its floor (own error on the analytic hot_blob field) is 1.5 to
-7 times lower than that of "shepard-mps" at N = 2,500 to 40,000, so more of
-the MPS error is resolved; the shepard-mps value is in the table as well.
-Points within FLOOR_MARGIN of the floor are left out of the fit.
-
-Every MPS run is also measured the opposite way, "at-particles"
-(`comparisons.metrics.error_at_particles`): the converged reference sampled at the fluid
-particles (bicubic spline, walls by mirrored ghost cells), RMS over the particles of
-T_particle - T_ref(x_p, y_p). Nothing is interpolated from the scattered particles, so its
-floor (the reference's level difference at the particles and the spline's own error on the
-reference's cells) does not grow as N falls: against the 200-cell reference it was 5e-5 to
-8e-5 at N = 625 and 2,500, where the "linear" floor is 3.2e-2 and 9.2e-3 (stored hot_blob
-runs, 2026-12-15; against the quick 50-cell reference it is about 2.3e-3, the spline's
-error on 50 cells). It gets its own order fit, with the same FLOOR_MARGIN rule against its
-own floor. The "linear" columns stay (the seed's comparison is on grids).
-Errors of grid runs: the run's T, brought to the reference's cells by the
-same cubic restriction the reference uses for its own levels when the run is
-finer, then `comparisons.metrics.field_mismatch`.
+study) at t = 0.0025 and 0.005. The errors, the floor rule that leaves points out of
+a fit and the order fit itself are in `comparisons.studies.measures`: the "linear"
+interpolation onto the reference's cells (the shepard-mps value is in the table as
+well) and the at-particles error, each with its own order fit. The observed order is
+the least-squares slope of log(error) against log(l0) (and against log N), with its
+standard error. The "linear" columns stay (the seed's comparison is on grids).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import xarray as xr
 
-from comparisons import metrics
-from comparisons.executor import is_failure, run_specs
-from comparisons.store import RunSpec, RunStore
-from comparisons.studies.arrangement import (
-    FIGURE_TIMES,
+from comparisons.plots import new_figure, save_figure
+from comparisons.store import RunStore
+from comparisons.studies.common import (
+    ARRANGEMENT_NAMES,
+    FULL_LEVELS,
+    OUTPUT_STEP,
+    QUICK_LEVELS,
     StudyResult,
-    _write_csv,
+    StudyRun,
     converged_reference,
+    execute,
+    format_counts,
+    grid_run,
+    mps_run,
+    read_results,
+    relaxed_missing,
     study_scene,
     study_start,
+    tables_line,
+    timing_note,
+    write_csv,
+    yes_no,
 )
-from mps.io import read_run
+from comparisons.studies.failures import failure_lines
+from comparisons.studies.measures import (
+    AT_PARTICLES,
+    ERROR_TIMES,
+    FLOOR_MARGIN,
+    METHOD,
+    ORDER_MEASURES,
+    OTHER_METHOD,
+    error_rows,
+    fit_order,
+    format_fit,
+    reference_error_at,
+    reference_errors,
+    split_resolved,
+)
 from mps.scene import Scene
-
-METHOD = "linear"  # the interpolation of every error of this study (lowest floor, see above)
-OTHER_METHOD = "shepard-mps"  # also tabulated
-OUTPUT_STEP = 0.0005  # the arrangement study's snapshots: its runs are reused here
-QUICK_LEVELS = (50, 100, 200)
-FULL_LEVELS = (200, 400, 800)
-# A point whose error is below FLOOR_MARGIN times the interpolation floor is not resolved
-# by the measurement (the floor is the interpolator's own error), so it is left out of a fit.
-FLOOR_MARGIN = 2.0
-ERROR_TIMES = FIGURE_TIMES  # (0.0025, 0.005)
-AT_PARTICLES = metrics.AT_PARTICLES  # "at-particles": the reference sampled at the particles
-
-
-class StudyError(ValueError):
-    """Bad input to a study helper: the message names the argument and what is allowed."""
-
-
-@dataclass(frozen=True)
-class StudyRun:
-    """One run of a study with what the figures need to place it."""
-
-    label: str
-    spec: RunSpec
-    solver: str
-    arrangement: str = ""  # MPS only
-    particles: int = 0  # MPS only
-    grid: int = 0  # grid solvers only
-    variant: str = ""  # an option variant (Pareto), "" for the default options
-
-    @property
-    def resolution(self) -> float:
-        """Points per unit length: 1/l0 = sqrt(N) for MPS, cells per side for a grid."""
-        return math.sqrt(self.particles) if self.solver == "mps" else float(self.grid)
+from reference.converged import load_converged_reference
 
 
 @dataclass(frozen=True)
@@ -100,8 +77,8 @@ class ConvergencePlan:
 
 # The seed's method does not converge on hot_blob (order ~0 at the particles, and it loses
 # particles from a lattice at N = 625 to 40,000 and from the jittered lattice at 160,000),
-# so the variants study's best variant, the corrected gradient with Fickian shifting
-# (issue 8), runs as a series of its own: lattice and jittered lattice at every count but
+# so the variants study's best variant, the corrected gradient with Fickian shifting,
+# runs as a series of its own: lattice and jittered lattice at every count but
 # 160,000 (the seed's 160,000 runs took 25-30 min to t = 0.0015-0.0022 before they stopped,
 # measured 2026-12-15; one to t = 0.005 with shifting would take about two hours).
 SERIES_VARIANT = "corrected+fickian"
@@ -132,38 +109,6 @@ def plan(quick: bool) -> ConvergencePlan:
     )
 
 
-ARRANGEMENT_NAMES = {"relaxed": "(a) relaxed", "lattice": "(b) lattice", "jitter": "jitter 0.1"}
-
-
-def mps_options(particles: int, arrangement: str, **changes: Any) -> dict[str, Any]:
-    from mps.options import MPSOptions
-
-    return MPSOptions.from_dict(
-        {"particles": particles, "arrangement": arrangement, **changes}
-    ).to_dict()
-
-
-def mps_run(
-    scene: Scene, particles: int, arrangement: str, variant: str = "", **changes: Any
-) -> StudyRun:
-    name = ARRANGEMENT_NAMES.get(arrangement, arrangement)
-    label = f"MPS {name} N={particles}" + (f" {variant}" if variant else "")
-    spec = RunSpec("mps", scene, mps_options(particles, arrangement, **changes), label=label)
-    return StudyRun(label, spec, "mps", arrangement, particles, variant=variant)
-
-
-def grid_run(scene: Scene, solver: str, n: int) -> StudyRun:
-    label = f"{solver} {n}"
-    return StudyRun(label, RunSpec(solver, scene, {"grid": n}, label=solver), solver, grid=n)
-
-
-def relaxed_missing(counts: tuple[int, ...]) -> list[int]:
-    """Counts for which the relaxed arrangement (a) is not available (not made here)."""
-    from mps.relaxed import relaxed_available
-
-    return [n for n in counts if not relaxed_available(n)]
-
-
 def convergence_runs(p: ConvergencePlan, scene: Scene) -> list[StudyRun]:
     missing = set(relaxed_missing(p.counts))
     runs = []
@@ -181,193 +126,7 @@ def convergence_runs(p: ConvergencePlan, scene: Scene) -> list[StudyRun]:
     return runs
 
 
-def execute(
-    runs: list[StudyRun], store: RunStore, scheduler: str | None, progress: bool
-) -> dict[str, Path]:
-    paths = run_specs([r.spec for r in runs], store=store, scheduler=scheduler, progress=progress)
-    return {r.label: Path(p) for r, p in zip(runs, paths)}
-
-
-# --------------------------------------------------------------------------- errors
-
-
-def grid_error(run: xr.Dataset, reference: xr.Dataset, time: float) -> dict[str, Any]:
-    """RMS/max error of T of a grid run against the converged reference at `time`."""
-    from comparisons.interpolate import time_index
-    from reference.converged import restrict
-
-    k = time_index(run["time"].values, float(time), "time")
-    T = run["T"].isel(time=k)
-    if run["x"].size > reference["x"].size:
-        # Finer than the reference's cells: the reference's own cubic restriction, so the
-        # comparison does not add the error of interpolating the (coarser) reference.
-        values = restrict(
-            T.values,
-            run["x"].values,
-            run["y"].values,
-            reference["x"].values,
-            reference["y"].values,
-        )
-        T = xr.DataArray(values, dims=("y", "x"), coords={"x": reference["x"], "y": reference["y"]})
-    return metrics.field_mismatch(T, reference, time)
-
-
-def particle_errors(run: xr.Dataset, reference: xr.Dataset, method: str = METHOD) -> xr.Dataset:
-    """mismatch_over_time at the error times, on the reference's own cells."""
-    return metrics.mismatch_over_time(run, reference, method, times=ERROR_TIMES)
-
-
-def at_particle_errors(run: xr.Dataset, reference: xr.Dataset) -> xr.Dataset:
-    """error_at_particles at the error times: the reference sampled at the fluid particles."""
-    return metrics.error_at_particles(run, reference, ERROR_TIMES)
-
-
-def resolved_at_particles(rms: float, floor: float) -> bool:
-    """The FLOOR_MARGIN rule against the at-particles floor (which already holds the
-    reference's own uncertainty at the particles, so no second test against it is needed)."""
-    return bool(math.isfinite(rms) and rms > FLOOR_MARGIN * floor)
-
-
-def error_rows(
-    runs: list[StudyRun], datasets: dict[str, xr.Dataset], reference: xr.Dataset
-) -> list[dict[str, Any]]:
-    """One row per run and error time: error (METHOD), floor, other-method error, the
-    at-particles error and its floor (MPS; NaN for grid runs), wall time."""
-    rows = []
-    reference_error = {
-        float(t): float(e)
-        for t, e in zip(reference["time"].values, reference["T_error_rms"].values)
-    }
-    for r in runs:
-        ds = datasets.get(r.label)
-        if ds is None:
-            continue
-        wall = float(ds.attrs.get("run_wall_time", math.nan))
-        if r.solver == "mps":
-            main = particle_errors(ds, reference, METHOD)
-            other = particle_errors(ds, reference, OTHER_METHOD)
-            at = at_particle_errors(ds, reference)
-            floor = float(main.attrs["interpolation_floor_rms"])
-            for t in ERROR_TIMES:
-                rows.append(
-                    _row(
-                        r,
-                        t,
-                        float(main["rms_T"].sel(time=t)),
-                        float(main["max_T"].sel(time=t)),
-                        floor,
-                        wall,
-                        ds,
-                        reference_error,
-                        other=float(other["rms_T"].sel(time=t)),
-                        at_particles=at.sel(time=t),
-                    )
-                )
-        else:
-            for t in ERROR_TIMES:
-                e = grid_error(ds, reference, t)
-                rows.append(_row(r, t, e["rms_T"], e["max_T"], 0.0, wall, ds, reference_error))
-    return rows
-
-
-def _row(
-    r: StudyRun,
-    t: float,
-    rms: float,
-    max_: float,
-    floor: float,
-    wall: float,
-    ds: xr.Dataset,
-    reference_error: dict[float, float],
-    other: float = math.nan,
-    at_particles: xr.Dataset | None = None,
-) -> dict[str, Any]:
-    ref_err = min(reference_error.items(), key=lambda kv: abs(kv[0] - t))[1]
-    at_rms = at_max = at_floor = math.nan
-    if at_particles is not None:
-        at_rms = float(at_particles["rms_T"])
-        at_max = float(at_particles["max_T"])
-        at_floor = float(at_particles["at_particles_floor_rms"])
-    return {
-        "run": r.label,
-        "solver": r.solver,
-        "arrangement": r.arrangement,
-        "variant": r.variant,
-        "particles": r.particles,
-        "grid": r.grid,
-        "l0": 1.0 / r.resolution,
-        "time": float(t),
-        "rms_T": rms,
-        "max_T": max_,
-        f"rms_T_{OTHER_METHOD}": other,
-        "interpolation_floor_rms": floor,
-        "resolved": bool(rms > FLOOR_MARGIN * floor and rms > FLOOR_MARGIN * ref_err),
-        "reference_error_rms": ref_err,
-        "rms_T_at_particles": at_rms,
-        "max_T_at_particles": at_max,
-        "at_particles_floor_rms": at_floor,
-        "resolved_at_particles": resolved_at_particles(at_rms, at_floor),
-        "wall_time": wall,
-        "steps": int(ds.attrs.get("steps", 0) or 0),
-        "wall_time_solve": float(ds.attrs.get("wall_time_solve", math.nan)),
-    }
-
-
 # --------------------------------------------------------------------------- order fit
-
-
-@dataclass(frozen=True)
-class OrderFit:
-    """log(error) = intercept + slope log(x) by least squares; stderr of the slope."""
-
-    slope: float
-    stderr: float
-    intercept: float
-    points: int
-    x: tuple[float, ...] = field(default_factory=tuple)
-
-    def predict(self, x: float) -> float:
-        return math.exp(self.intercept + self.slope * math.log(x))
-
-    def solve(self, error: float) -> float:
-        """The x at which the fitted error equals `error`."""
-        if self.slope == 0.0 or not math.isfinite(self.slope):
-            return math.nan
-        return math.exp((math.log(error) - self.intercept) / self.slope)
-
-
-def fit_order(x: Any, error: Any) -> OrderFit:
-    """Least-squares fit of log(error) against log(x).
-
-    With x = l0 the slope is the observed order p (error ~ l0^p); with x = N it
-    is -p/2 in 2-D. The standard error needs at least three points (nan with two).
-    """
-    from scipy.stats import linregress
-
-    x = np.asarray(x, dtype=np.float64)
-    error = np.asarray(error, dtype=np.float64)
-    if x.shape != error.shape or x.ndim != 1:
-        raise StudyError(f"x, error: shapes {x.shape}, {error.shape}; must be equal 1-d")
-    if x.size < 2:
-        raise StudyError(f"x: {x.size} points; a fit needs at least 2")
-    if np.any(x <= 0.0) or np.any(error <= 0.0):
-        raise StudyError("x, error: must be > 0 (a log-log fit)")
-    if np.unique(x).size < 2:
-        raise StudyError("x: needs at least two distinct values")
-    lx, le = np.log(x), np.log(error)
-    if x.size == 2:
-        slope = float((le[1] - le[0]) / (lx[1] - lx[0]))
-        return OrderFit(slope, math.nan, float(le[0] - slope * lx[0]), 2, tuple(x))
-    fit = linregress(lx, le)
-    return OrderFit(float(fit.slope), float(fit.stderr), float(fit.intercept), x.size, tuple(x))
-
-
-# The error measures an order is fitted on: (error column, its "resolved" column, suffix of
-# the fit's keys). Shared with the variants study.
-ORDER_MEASURES = (
-    ("rms_T", "resolved", ""),
-    ("rms_T_at_particles", "resolved_at_particles", f"_{AT_PARTICLES.replace('-', '_')}"),
-)
 
 
 def orders(rows: list[dict[str, Any]]) -> dict[tuple[str, float], dict[str, Any]]:
@@ -390,10 +149,10 @@ def orders(rows: list[dict[str, Any]]) -> dict[tuple[str, float], dict[str, Any]
         mps = group[0]["solver"] == "mps"
         entry: dict[str, Any] = {}
         # Grid runs have the METHOD error only; MPS runs also the at-particles error.
-        for error, resolved, suffix in ORDER_MEASURES if mps else ORDER_MEASURES[:1]:
-            used = [g for g in group if g.get(resolved, False)]
+        for error, resolved_key, suffix in ORDER_MEASURES if mps else ORDER_MEASURES[:1]:
+            used, left_out = split_resolved(group, resolved_key)
             entry[f"used{suffix}"] = [g["run"] for g in used]
-            entry[f"left_out{suffix}"] = [g["run"] for g in group if not g.get(resolved, False)]
+            entry[f"left_out{suffix}"] = [g["run"] for g in left_out]
             if len({g["l0"] for g in used}) >= 2:
                 errors = [g[error] for g in used]
                 entry[f"l0{suffix}"] = fit_order([g["l0"] for g in used], errors)
@@ -462,9 +221,7 @@ def _plot_at_particles_floor(ax: Any, series: dict[str, list[dict[str, Any]]], x
 
 
 def figure_error_vs_n(rows: list[dict[str, Any]], out: Path, command: str) -> Path:
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, len(ERROR_TIMES), figsize=(11, 4.4), constrained_layout=True)
+    fig, axes = new_figure(1, len(ERROR_TIMES), figsize=(11, 4.4), constrained_layout=True)
     for ax, t in zip(np.atleast_1d(axes), ERROR_TIMES):
         series = _series(rows, t)
         floor_pts: dict[int, float] = {}
@@ -489,22 +246,17 @@ def figure_error_vs_n(rows: list[dict[str, Any]], out: Path, command: str) -> Pa
         ax.set_ylabel("RMS error of T vs converged reference (nondimensional)")
         ax.set_title(f"t = {t:g}", fontsize=9)
         ax.legend(fontsize=7)
-    fig.suptitle(
+    caption = (
         f"MPS error against particle count; solid: {METHOD} onto the reference's cells, dashed: "
-        f"{AT_PARTICLES} (reference sampled at the particles). Regenerate: {command}",
-        fontsize=8,
+        f"{AT_PARTICLES} (reference sampled at the particles)."
     )
-    fig.savefig(out, dpi=130)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, caption, command)
 
 
 def figure_error_vs_spacing(
     rows: list[dict[str, Any]], reference_error: dict[float, float], out: Path, command: str
 ) -> Path:
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, len(ERROR_TIMES), figsize=(11, 4.6), constrained_layout=True)
+    fig, axes = new_figure(1, len(ERROR_TIMES), figsize=(11, 4.6), constrained_layout=True)
     for ax, t in zip(np.atleast_1d(axes), ERROR_TIMES):
         series = _series(rows, t)
         floor_pts: dict[float, float] = {}
@@ -523,7 +275,7 @@ def figure_error_vs_spacing(
                 hs, [floor_pts[h] for h in hs], "k:", lw=1, label=f"interpolation floor ({METHOD})"
             )
         _plot_at_particles_floor(ax, series, "l0")
-        ref = min(reference_error.items(), key=lambda kv: abs(kv[0] - t))[1]
+        ref = reference_error_at(reference_error, t)
         if ref > 0.0:
             ax.axhline(ref, color="0.6", lw=1, ls="-.", label="converged reference's own error")
         ax.set_xscale("log")
@@ -533,14 +285,11 @@ def figure_error_vs_spacing(
         ax.set_ylabel("RMS error of T vs converged reference (nondimensional)")
         ax.set_title(f"t = {t:g}", fontsize=9)
         ax.legend(fontsize=7)
-    fig.suptitle(
+    caption = (
         f"Error against spacing, MPS and grid references; MPS solid: {METHOD}, dashed: "
-        f"{AT_PARTICLES}. Regenerate: {command}",
-        fontsize=8,
+        f"{AT_PARTICLES}."
     )
-    fig.savefig(out, dpi=130)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, caption, command)
 
 
 # --------------------------------------------------------------------------- the study
@@ -563,10 +312,7 @@ class ConvergenceData:
 
     @property
     def reference_error(self) -> dict[float, float]:
-        return {
-            float(t): float(e)
-            for t, e in zip(self.reference["time"].values, self.reference["T_error_rms"].values)
-        }
+        return reference_errors(self.reference)
 
 
 def collect(
@@ -576,14 +322,10 @@ def collect(
     scheduler: str | None,
     progress: bool,
 ) -> ConvergenceData:
-    from reference.converged import load_converged_reference
-
+    """Run (or reuse) `runs`, and measure each against the grid-converged reference."""
     paths = execute(runs, store, scheduler, progress)
-    failed = {label: path for label, path in paths.items() if is_failure(path)}
-    datasets = {label: read_run(path) for label, path in paths.items() if label not in failed}
+    datasets, failed = read_results(paths)
     reference_path = converged_reference(p.converged_levels, store.root, progress)
-    if reference_path is None:
-        raise StudyError("the grid-converged reference (reference.converged) is not available")
     reference = load_converged_reference(reference_path)
     rows = error_rows(runs, datasets, reference)
     return ConvergenceData(
@@ -622,10 +364,8 @@ def run_study(
             command,
         ),
     ]
-    table = out_dir / "convergence_errors.csv"
-    _write_csv(table, data.rows)
-    order_table = out_dir / "convergence_orders.csv"
-    _write_csv(order_table, order_rows(data.orders))
+    table = write_csv(out_dir / "convergence_errors.csv", data.rows)
+    order_table = write_csv(out_dir / "convergence_orders.csv", order_rows(data.orders))
     run_seconds = sum(r["wall_time"] for r in data.rows if r["time"] == ERROR_TIMES[0])
     markdown = _markdown(data, command) + timing_note(started, run_seconds)
     numbers = {
@@ -643,14 +383,6 @@ def run_study(
         "total_wall_time": sum(r["wall_time"] for r in data.rows if r["time"] == ERROR_TIMES[0]),
     }
     return StudyResult("convergence", markdown, figures, [table, order_table], numbers)
-
-
-def timing_note(started: float, run_seconds: float) -> str:
-    """How long the study took here, and the sum of its runs' own wall times."""
-    return (
-        f"This study took {time.perf_counter() - started:.0f} s on this machine (stored runs "
-        f"reused); its runs' own wall times sum to {run_seconds:.0f} s.\n"
-    )
 
 
 def order_rows(fits: dict[tuple[str, float], dict[str, Any]]) -> list[dict[str, Any]]:
@@ -680,26 +412,6 @@ def order_rows(fits: dict[tuple[str, float], dict[str, Any]]) -> list[dict[str, 
     return rows
 
 
-def failure_lines(failed: dict[str, Path]) -> list[str]:
-    import json
-
-    lines = []
-    for label, path in failed.items():
-        try:
-            error = json.loads(Path(path).read_text()).get("error", "")
-        except (OSError, ValueError):
-            error = "(record unreadable)"
-        lines.append(f"- {label}: {error} (record `{path}`)")
-    return lines
-
-
-def _fmt_fit(fit: OrderFit | None) -> str:
-    if fit is None:
-        return "not enough resolved points"
-    se = "n/a (2 points)" if math.isnan(fit.stderr) else f"{fit.stderr:.2f}"
-    return f"{fit.slope:.2f} ± {se}"
-
-
 def _markdown(data: ConvergenceData, command: str) -> str:
     p = data.plan
     levels = " / ".join(map(str, p.converged_levels))
@@ -707,7 +419,7 @@ def _markdown(data: ConvergenceData, command: str) -> str:
     lines = [
         "## Convergence over particle counts (hot_blob)",
         "",
-        f"MPS at N = {', '.join(f'{n:,}' for n in p.counts)} against the grid-converged "
+        f"MPS at N = {format_counts(p.counts)} against the grid-converged "
         f"reference (projection on {levels} cells per side, finest level on the "
         f"{p.converged_levels[0]} x {p.converged_levels[0]} cells; its own estimated RMS error "
         + ", ".join(f"{ref_err.get(t, math.nan):.1e} at t = {t:g}" for t in ERROR_TIMES)
@@ -727,13 +439,13 @@ def _markdown(data: ConvergenceData, command: str) -> str:
         lines += [
             f"The {SERIES_VARIANT} series (gradient corrected, Fickian shifting: the variants "
             "study's best) runs from the lattice and the jittered lattice at N = "
-            + ", ".join(f"{n:,}" for n in p.series_variant_counts)
+            + format_counts(p.series_variant_counts)
             + "; every other MPS series uses the seed's options. Runs that stopped (a particle "
             "through a wall) are listed below and are not in the fits.",
             "",
         ]
     if data.relaxed_missing:
-        missing = ", ".join(f"{n:,}" for n in data.relaxed_missing)
+        missing = format_counts(data.relaxed_missing)
         lines += [
             f"Note: the relaxed arrangement (a) is not available for N = {missing}; those "
             "counts have only the lattice (b) and the jittered lattice (0.1 l0), which stands "
@@ -760,11 +472,10 @@ def _markdown(data: ConvergenceData, command: str) -> str:
         at_cells = "- | - | -"
         if "used_at_particles" in entry:  # MPS series
             at = entry.get("l0_at_particles")
-            at_cells = (
-                f"{_fmt_fit(at)} | {at.points if at else 0} | {len(entry['left_out_at_particles'])}"
-            )
+            points = at.points if at else 0
+            at_cells = f"{format_fit(at)} | {points} | {len(entry['left_out_at_particles'])}"
         lines.append(
-            f"| {name} | {t:g} | {_fmt_fit(fit)} | {slope_n} | {fit.points if fit else 0} | "
+            f"| {name} | {t:g} | {format_fit(fit)} | {slope_n} | {fit.points if fit else 0} | "
             f"{len(entry['left_out'])} | {at_cells} |"
         )
     lines += [
@@ -782,13 +493,13 @@ def _markdown(data: ConvergenceData, command: str) -> str:
         floor = f"{r['interpolation_floor_rms']:.1e}" if mps else "-"
         at = (
             f"{r['rms_T_at_particles']:.2e} | {r['at_particles_floor_rms']:.1e} | "
-            f"{'yes' if r['resolved_at_particles'] else 'no'}"
+            f"{yes_no(r['resolved_at_particles'])}"
             if mps
             else "- | - | -"
         )
         lines.append(
             f"| {r['run']} | {r['time']:g} | {r['rms_T']:.2e} | {other} | {floor} | "
-            f"{'yes' if r['resolved'] else 'no'} | {at} | {r['wall_time']:.1f} |"
+            f"{yes_no(r['resolved'])} | {at} | {r['wall_time']:.1f} |"
         )
     lines += [""]
     if data.failed:
@@ -798,7 +509,7 @@ def _markdown(data: ConvergenceData, command: str) -> str:
         "",
         "![Error against spacing](fig_convergence_error_vs_spacing.png)",
         "",
-        f"Tables: `convergence_errors.csv`, `convergence_orders.csv`. Regenerate: `{command}`.",
+        tables_line(["convergence_errors.csv", "convergence_orders.csv"], command),
         "",
     ]
     return "\n".join(lines)

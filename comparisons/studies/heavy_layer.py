@@ -15,7 +15,8 @@ arrangement, `mps.relaxed`) and with the FiPy reference side by side:
   corrected+fickian variant) against every reference that supports free-slip walls
   (projection, fipy, pypde), with the differences from their mean.
 
-Every number comes from stored run files.
+Each quantity is measured by `comparisons.studies.heavy_layer_numbers`; every number comes
+from stored run files.
 """
 
 from __future__ import annotations
@@ -28,25 +29,37 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from comparisons import metrics
-from comparisons.executor import outcomes, run_specs
-from comparisons.plots import style_unit_panel
+from comparisons.plots import new_figure, save_figure, style_unit_panel
 from comparisons.store import RunSpec, RunStore
-from comparisons.studies.arrangement import StudyResult, _write_csv, study_start
-from mps.io import KIND_FLUID, read_run, scene_of
-from mps.scene import Scene, load_scene
+from comparisons.studies.common import (
+    StudyResult,
+    execute_specs,
+    mps_spec,
+    read_results,
+    study_scene,
+    study_start,
+    tables_line,
+    write_csv,
+)
+from comparisons.studies.failures import failed_records_block
+from comparisons.studies.heavy_layer_numbers import (
+    BENARD_REFERENCES,
+    HEAVY_HEIGHT,
+    PEAK_PROMINENCE,
+    STEADY_WINDOW,
+    fipy_spread,
+    heavy_series,
+    kinetic_energy_maxima,
+    kinetic_energy_series,
+    particle_composition_check,
+    steady_differences,
+    steady_values,
+    wall_time,
+)
+from mps.io import KIND_FLUID, read_run
+from mps.relaxed import relaxed_available, relaxed_path
 
-# The heavy layer's initial top (the scene's region y < 0.1).
-HEAVY_HEIGHT = 0.1
-# A kinetic-energy maximum counts when its prominence (scipy.signal.find_peaks) is at least
-# this fraction of the series' largest value. Chosen above the plain Benard run's own
-# decaying overturn oscillation after its first maximum (prominence 0.30 and 0.11 of the
-# maximum in FiPy at 64 x 64, measured 2026-12-14), so that Benard shows one maximum, as
-# in the seed, and what is counted for the heavy layer stands out more than that.
-PEAK_PROMINENCE = 0.35
-# Steady-state values are means over the last STEADY_WINDOW of a benard run.
-STEADY_WINDOW = 0.1
-BENARD_REFERENCES = ("projection", "fipy", "pypde")  # all support free-slip walls
+ARRANGEMENT = "relaxed"  # the seed's arrangement (a), for every MPS run of the study
 # Beside the seed's method, the heavy layer with the MPS variant that fixed the lattice
 # start and the onset in the variants study (mps.options; tests/verification/
 # test_mps_variants.py): the corrected gradient with Fickian shifting.
@@ -81,165 +94,24 @@ def plan(quick: bool) -> HeavyPlan:
     return HeavyPlan(particles=2500, grid=128, end_time=END_TIME, output_step=0.02)
 
 
-def study_scene(name: str, end_time: float, step: float) -> Scene:
-    """`name` (benard or heavy_layer) to `end_time`, with snapshots every `step`."""
-    scene = load_scene(name)
-    n = round(end_time / step)
-    outputs = tuple(float(round(k * step, 12)) for k in range(n + 1))
-    return scene.replace(end_time=float(end_time), output_times=outputs)
-
-
-def mps_spec(
-    scene: Scene, particles: int, label: str, variant: dict[str, Any] | None = None
-) -> RunSpec:
-    from mps.options import MPSOptions
-
-    chosen = {"particles": particles, "arrangement": "relaxed", **(variant or {})}
-    options = MPSOptions.from_dict(chosen)
-    return RunSpec("mps", scene, options.to_dict(), label=label)
-
-
 def study_specs(p: HeavyPlan) -> dict[str, RunSpec]:
     """Every run of the study, by label: MPS and FiPy for both scenes; the other
     free-slip references for benard."""
     scenes = {
-        name: study_scene(name, p.end_time, p.output_step) for name in ("benard", "heavy_layer")
+        name: study_scene(p.output_step, name, p.end_time) for name in ("benard", "heavy_layer")
     }
     specs: dict[str, RunSpec] = {}
     for name, scene in scenes.items():
-        specs[f"mps {name}"] = mps_spec(scene, p.particles, f"mps {name}")
+        specs[f"mps {name}"] = mps_spec(scene, p.particles, ARRANGEMENT, f"mps {name}")
         specs[f"fipy {name}"] = RunSpec("fipy", scene, {"grid": p.grid}, label=f"fipy {name}")
-    specs[VARIANT_LABEL] = mps_spec(
-        scenes["heavy_layer"], p.particles, VARIANT_LABEL, VARIANT_OPTIONS
-    )
-    specs[VARIANT_BENARD_LABEL] = mps_spec(
-        scenes["benard"], p.particles, VARIANT_BENARD_LABEL, VARIANT_OPTIONS
-    )
+    for name, label in (("heavy_layer", VARIANT_LABEL), ("benard", VARIANT_BENARD_LABEL)):
+        specs[label] = mps_spec(scenes[name], p.particles, ARRANGEMENT, label, **VARIANT_OPTIONS)
     for solver in BENARD_REFERENCES:
         if solver != "fipy":
             specs[f"{solver} benard"] = RunSpec(
                 solver, scenes["benard"], {"grid": p.grid}, label=f"{solver} benard"
             )
     return specs
-
-
-# --------------------------------------------------------------------------- numbers
-
-
-def kinetic_energy_series(ds: xr.Dataset) -> tuple[np.ndarray, np.ndarray]:
-    """(t, kinetic energy) of a run, without MPS samples on shortened landing steps.
-
-    See `mps.relaxed.regular_samples`: MPS velocity spikes for the one step that is
-    shortened to land on an output time; that sample is not the flow's state.
-    """
-    from mps.relaxed import regular_samples
-
-    t, ke = ds["t_diag"].values, ds["kinetic_energy"].values
-    keep = np.isfinite(ke)
-    if ds.attrs.get("layout") == "particles":
-        keep &= regular_samples(ds)
-    return t[keep], ke[keep]
-
-
-def kinetic_energy_maxima(t: np.ndarray, ke: np.ndarray) -> list[tuple[float, float, float]]:
-    """(time, value, prominence) of each maximum with prominence >= PEAK_PROMINENCE x max."""
-    from scipy.signal import find_peaks
-
-    t = np.asarray(t, dtype=np.float64)
-    ke = np.asarray(ke, dtype=np.float64)
-    if ke.size < 3:
-        return []
-    peaks, props = find_peaks(ke, prominence=PEAK_PROMINENCE * float(np.max(ke)))
-    return [(float(t[k]), float(ke[k]), float(pr)) for k, pr in zip(peaks, props["prominences"])]
-
-
-def heavy_series(ds: xr.Dataset) -> dict[str, np.ndarray]:
-    """Heavy fluid's mean height and fraction above HEAVY_HEIGHT at each snapshot."""
-    times = ds["time"].values
-    height = np.full(times.size, math.nan)
-    above = np.full(times.size, math.nan)
-    particles = ds.attrs.get("layout") == "particles"
-    fluid = ds["kind"].values == KIND_FLUID if particles else None
-    for k in range(times.size):
-        C = ds["C"].values[k]
-        if particles:
-            y, C = ds["y"].values[k, fluid], C[fluid]
-        else:
-            y = ds["y"].values  # cell centres; every cell has the same area
-        height[k] = metrics.heavy_mean_height(y, C)
-        above[k] = metrics.heavy_fraction_above(y, C, HEAVY_HEIGHT)
-    return {"time": times, "mean_height": height, "fraction_above": above}
-
-
-def particle_composition_check(ds: xr.Dataset) -> dict[str, Any]:
-    """Heavy-particle count at every snapshot and the set of C values the fluid ever takes."""
-    fluid = ds["kind"].values == KIND_FLUID
-    C = ds["C"].values[:, fluid]
-    counts = np.count_nonzero(C == 1.0, axis=1)
-    values = np.unique(C)
-    return {
-        "heavy_count_first": int(counts[0]),
-        "heavy_count_min": int(counts.min()),
-        "heavy_count_max": int(counts.max()),
-        "C_values": [float(v) for v in values],
-    }
-
-
-def steady_values(ds: xr.Dataset, window: float = STEADY_WINDOW) -> dict[str, float]:
-    """Means over the last `window` of Nu (bottom, top) and vrms, and their relative spread.
-
-    Grid runs: every quantity from the diagnostics series. Particle runs: vrms and kinetic
-    energy from the diagnostics (at regular steps, see mps.relaxed.regular_samples); Nu
-    from the snapshots in the window by metrics.particle_wall_nusselt, whose along-wall
-    modes keep the particles' uneven spacing out of the wall mean. The run's own one-fit
-    diagnostic is kept as nusselt_<wall>_diagnostic: on the shifted corrected+fickian
-    arrangement it read 5.15 where the snapshot fit reads 4.86 (benard N = 2,500, t = 0.5,
-    2026-12-15).
-    """
-    from mps.relaxed import regular_samples
-
-    t = ds["t_diag"].values
-    last = t >= t[-1] - window * (1.0 - 1e-9)
-    particles = ds.attrs.get("layout") == "particles" or "particle" in ds.dims
-    if particles:
-        last &= regular_samples(ds)
-    series = {
-        name: ds[name].values[last]
-        for name in ("nusselt_bottom", "nusselt_top", "vrms", "kinetic_energy")
-        if name in ds
-    }
-    if particles:
-        scene = scene_of(ds)
-        l0 = float(ds.attrs["mps_l0"])
-        times = ds["time"].values
-        snapshots = np.flatnonzero(times >= times[-1] - window * (1.0 - 1e-9))
-        fluid = ds["kind"].values == KIND_FLUID
-        # read once: .values of a file-backed variable reads the whole array each time
-        x, y, T = (ds[name].values[snapshots][:, fluid] for name in ("x", "y", "T"))
-        for wall in ("bottom", "top"):
-            name = f"nusselt_{wall}"
-            if name not in series:
-                continue
-            series[f"{name}_diagnostic"] = series[name]
-            series[name] = np.array(
-                [
-                    metrics.particle_wall_nusselt(x[k], y[k], T[k], scene, wall, l0)
-                    for k in range(snapshots.size)
-                ]
-            )
-    out: dict[str, float] = {}
-    for name in ("nusselt_bottom", "nusselt_top", "vrms", "kinetic_energy"):
-        if name not in series:
-            out[name] = math.nan
-    for name, values in series.items():
-        mean = float(np.mean(values))
-        out[name] = mean
-        out[f"{name}_spread"] = float((values.max() - values.min()) / abs(mean))
-    return out
-
-
-def wall_time(ds: xr.Dataset) -> float:
-    return float(ds.attrs.get("run_wall_time", ds.attrs.get("wall_time_total", math.nan)))
 
 
 # --------------------------------------------------------------------------- figures
@@ -252,9 +124,7 @@ def figure_kinetic_energy(
     command: str,
 ) -> Path:
     """Seed Fig. 3: kinetic energy over time, Benard against heavy layer, MPS | FiPy."""
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True, constrained_layout=True)
+    fig, axes = new_figure(1, 2, figsize=(11, 4.2), sharey=True, constrained_layout=True)
     for ax, solver in zip(axes, ("mps", "fipy")):
         curves = [(f"{solver} benard", "--"), (f"{solver} heavy_layer", "-")]
         if solver == "mps":
@@ -270,19 +140,12 @@ def figure_kinetic_energy(
         ax.set_title("MPS, arrangement (a)" if solver == "mps" else "FiPy finite volume")
         ax.legend(fontsize=7)
     axes[0].set_ylabel("kinetic energy (nondimensional)")
-    fig.suptitle(
-        f"Fig. 3: kinetic energy, Benard vs heavy layer. Regenerate: {command}", fontsize=8
-    )
-    fig.savefig(out, dpi=130)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, "Fig. 3: kinetic energy, Benard vs heavy layer.", command)
 
 
 def figure_heavy(series: dict[str, dict], fipy: xr.Dataset | None, out: Path, command: str) -> Path:
-    import matplotlib.pyplot as plt
-
     n = 3 if fipy is not None else 2
-    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.8), constrained_layout=True)
+    fig, axes = new_figure(1, n, figsize=(4.2 * n, 3.8), constrained_layout=True)
     for label, s in series.items():
         axes[0].plot(s["time"], s["mean_height"], marker="o", ms=2, label=label)
         axes[1].plot(s["time"], s["fraction_above"], marker="o", ms=2, label=label)
@@ -299,24 +162,19 @@ def figure_heavy(series: dict[str, dict], fipy: xr.Dataset | None, out: Path, co
     for ax in axes:
         ax.set_xlabel("t (nondimensional)")
     axes[0].legend(fontsize=7)
-    fig.suptitle(f"Heavy fluid over time. Regenerate: {command}", fontsize=8)
-    fig.savefig(out, dpi=130)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, "Heavy fluid over time.", command)
 
 
 def figure_snapshots(
     mps: xr.Dataset | None, fipy: xr.Dataset | None, times: list[float], out: Path, command: str
 ) -> Path:
     """T and C of the heavy layer: rows are times; MPS particles and FiPy grid side by side."""
-    import matplotlib.pyplot as plt
-
     columns = []
     if mps is not None:
         columns += [("MPS T", mps, "T"), ("MPS C", mps, "C")]
     if fipy is not None:
         columns += [("FiPy T", fipy, "T"), ("FiPy C", fipy, "C")]
-    fig, axes = plt.subplots(
+    fig, axes = new_figure(
         len(times),
         len(columns),
         figsize=(2.4 * len(columns) + 1.2, 2.4 * len(times) + 0.6),
@@ -360,10 +218,7 @@ def figure_snapshots(
     for name, label in (("T", "T (nondimensional)"), ("C", "C (heavy fraction)")):
         if name in images:
             fig.colorbar(images[name], ax=axes, shrink=0.5, label=label)
-    fig.suptitle(f"heavy_layer snapshots of T and C. Regenerate: {command}", fontsize=8)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, "heavy_layer snapshots of T and C.", command, dpi=110)
 
 
 # --------------------------------------------------------------------------- the study
@@ -380,15 +235,8 @@ def run_study(
     p = plan(quick)
     store, command = study_start("mpsbench study heavy_layer", quick, out_dir, store)
     specs = study_specs(p)
-    paths = dict(
-        zip(
-            specs,
-            run_specs(list(specs.values()), store=store, scheduler=scheduler, progress=progress),
-        )
-    )
-    ok = outcomes(paths.values())
-    failed = {label: str(path) for label, path in paths.items() if not ok[path]}
-    runs = {label: read_run(path) for label, path in paths.items() if ok[path]}
+    runs, failed_paths = read_results(execute_specs(specs, store, scheduler, progress))
+    failed = {label: str(path) for label, path in failed_paths.items()}
 
     series = {
         label: kinetic_energy_series(ds)
@@ -429,11 +277,11 @@ def run_study(
         for label, s in heavy.items()
         for t, h, f in zip(s["time"], s["mean_height"], s["fraction_above"])
     ]
-    tables = [out_dir / "heavy_layer_maxima.csv", out_dir / "benard_steady.csv"]
-    tables.append(out_dir / "heavy_layer_heavy_fluid.csv")
-    _write_csv(tables[0], maxima_rows)
-    _write_csv(tables[1], steady_rows)
-    _write_csv(tables[2], heavy_rows)
+    tables = [
+        write_csv(out_dir / "heavy_layer_maxima.csv", maxima_rows),
+        write_csv(out_dir / "benard_steady.csv", steady_rows),
+        write_csv(out_dir / "heavy_layer_heavy_fluid.csv", heavy_rows),
+    ]
 
     numbers: dict[str, Any] = {
         "plan": p,
@@ -445,7 +293,7 @@ def run_study(
         "variant_composition_check": (
             particle_composition_check(runs[VARIANT_LABEL]) if VARIANT_LABEL in runs else None
         ),
-        "fipy_spread": _fipy_spread(fipy_heavy) if fipy_heavy is not None else None,
+        "fipy_spread": fipy_spread(fipy_heavy) if fipy_heavy is not None else None,
         "heavy_final": {
             label: {
                 "mean_height": float(s["mean_height"][-1]),
@@ -462,8 +310,6 @@ def run_study(
 
 def _arrangement_note() -> str:
     """How the relaxed arrangement was made: command, steadiness, wall time."""
-    from mps.relaxed import relaxed_available, relaxed_path
-
     if not relaxed_available(2500):
         return "Arrangement (a) for 2,500 particles is not available (it is made on first use)."
     ds = read_run(relaxed_path(1.0, 1.0, 2500))
@@ -483,18 +329,6 @@ def _snapshot_times(mps_maxima: list[tuple[float, float, float]], end_time: floa
     return sorted(set(round(t, 9) for t in times))
 
 
-def _fipy_spread(ds: xr.Dataset) -> dict[str, float]:
-    area = ds["composition_spread_area"].values
-    cmax = ds["composition_max"].values
-    return {
-        "area_start": float(area[0]),
-        "area_end": float(area[-1]),
-        "area_max": float(np.max(area)),
-        "max_C_end": float(cmax[-1]),
-        "max_C_min": float(np.min(cmax)),
-    }
-
-
 def _options_text(options: dict[str, Any]) -> str:
     return ", ".join(f"{k} = {v}" for k, v in options.items())
 
@@ -503,21 +337,6 @@ def _maxima_text(found: list[tuple[float, float, float]]) -> str:
     if not found:
         return "none"
     return ", ".join(f"t = {t:.3f} (KE {v:.4g})" for t, v, _ in found)
-
-
-def steady_differences(rows: list[dict[str, Any]]) -> dict[str, tuple[float, float]]:
-    """Each steady row's (Nu bottom, vrms) relative difference from the mean of the
-    BENARD_REFERENCES rows (nan without them), by solver."""
-    ref_rows = [r for r in rows if r["solver"] in BENARD_REFERENCES]
-    ref_nu = float(np.mean([r["nusselt_bottom"] for r in ref_rows])) if ref_rows else math.nan
-    ref_vrms = float(np.mean([r["vrms"] for r in ref_rows])) if ref_rows else math.nan
-    return {
-        r["solver"]: (
-            (r["nusselt_bottom"] - ref_nu) / ref_nu,
-            (r["vrms"] - ref_vrms) / ref_vrms,
-        )
-        for r in rows
-    }
 
 
 def steady_table_rows(rows: list[dict[str, Any]]) -> list[str]:
@@ -621,13 +440,7 @@ def _markdown(numbers: dict[str, Any], command: str) -> str:
     lines += steady_table_rows(numbers["steady"])
     lines += ["", "Wall time of every run (s):", ""]
     lines += [f"- {label}: {w:.1f}" for label, w in numbers["wall_times"].items()]
-    if numbers["failed"]:
-        lines += ["", "Runs that failed (their records are in runs/):", ""]
-        lines += [f"- {k}: `{v}`" for k, v in numbers["failed"].items()]
-    lines += [
-        "",
-        "Tables: `heavy_layer_maxima.csv`, `benard_steady.csv`, `heavy_layer_heavy_fluid.csv`. "
-        f"Regenerate: `{command}`.",
-        "",
-    ]
+    lines += failed_records_block(numbers["failed"])
+    tables = ["heavy_layer_maxima.csv", "benard_steady.csv", "heavy_layer_heavy_fluid.csv"]
+    lines += ["", tables_line(tables, command), ""]
     return "\n".join(lines)

@@ -1,4 +1,4 @@
-"""Run time against error on `hot_blob` (issue 7, must 2).
+"""Run time against error on `hot_blob`.
 
 Every run of the convergence study plus MPS option variants (Courant number,
 explicit viscosity and diffusion, r_e), each as (wall time, RMS error of T at
@@ -7,7 +7,8 @@ of runs no other run beats on both time and error. The study answers: what N
 and how much time does MPS need to match the error of FiPy at 200 x 200, and
 how does that compare with FiPy's own time? Where no MPS run reaches it, the
 answer is extrapolated from the fitted order and a fitted wall-time law
-(labelled as an extrapolation).
+(labelled as an extrapolation). The convergence study's runs and errors are its own
+(`comparisons.studies.convergence`), measured the same way.
 """
 
 from __future__ import annotations
@@ -20,9 +21,24 @@ from typing import Any
 
 import numpy as np
 
+from comparisons.plots import new_figure, save_figure
 from comparisons.store import RunStore
 from comparisons.studies import convergence as conv
-from comparisons.studies.arrangement import StudyResult, _write_csv, study_scene, study_start
+from comparisons.studies.common import (
+    StudyError,
+    StudyResult,
+    format_counts,
+    grid_run,
+    mps_run,
+    study_scene,
+    study_start,
+    tables_line,
+    timing_note,
+    write_csv,
+)
+from comparisons.studies.failures import failure_lines
+from comparisons.studies.measures import FLOOR_MARGIN, METHOD, fit_order
+from comparisons.studies.method_variants import variants_named
 from mps.options import PPE_SOURCES
 
 ANSWER_TIME = 0.005  # the seed's end time: the error the Pareto chart uses
@@ -36,14 +52,12 @@ class Variant:
     changes: dict[str, Any]
 
 
-# MPS method variants (issue 8) in the quick set; the full set has every available one.
+# MPS method variants in the quick set; the full set has every available one.
 QUICK_METHOD_VARIANTS = ("gradient corrected", "shifting fickian")
 
 
 def variants(quick: bool) -> list[Variant]:
     """MPS option variants, each one change from the defaults (at N = VARIANT_N, lattice)."""
-    from comparisons.studies.variants import variants_named
-
     out = [
         Variant("courant 0.1", {"courant": 0.1}),
         Variant("courant 0.4", {"courant": 0.4}),
@@ -77,7 +91,7 @@ def pareto_front(times: Any, errors: Any) -> list[int]:
     t = np.asarray(times, dtype=np.float64)
     e = np.asarray(errors, dtype=np.float64)
     if t.shape != e.shape or t.ndim != 1:
-        raise conv.StudyError(f"times, errors: shapes {t.shape}, {e.shape}; must be equal 1-d")
+        raise StudyError(f"times, errors: shapes {t.shape}, {e.shape}; must be equal 1-d")
     finite = np.flatnonzero(np.isfinite(t) & np.isfinite(e))
     order = finite[np.lexsort((e[finite], t[finite]))]  # by time, ties by error
     front: list[int] = []
@@ -125,9 +139,7 @@ def answer(rows: list[dict[str, Any]], fits: dict, target_row: dict[str, Any] | 
             good = [r for r in group if math.isfinite(r["wall_time"]) and r["wall_time"] > 0]
             if fit is not None and fit.slope < 0.0 and len(good) >= 2:
                 n_needed = fit.solve(target)
-                cost = conv.fit_order(
-                    [r["particles"] for r in good], [r["wall_time"] for r in good]
-                )
+                cost = fit_order([r["particles"] for r in good], [r["wall_time"] for r in good])
                 entry.update(
                     kind="extrapolated",
                     particles=n_needed,
@@ -151,9 +163,7 @@ def answer(rows: list[dict[str, Any]], fits: dict, target_row: dict[str, Any] | 
 def figure_pareto(
     rows: list[dict[str, Any]], front: list[int], out: Path, command: str, target: float | None
 ) -> Path:
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8.5, 5.5), constrained_layout=True)
+    fig, ax = new_figure(figsize=(8.5, 5.5), constrained_layout=True)
     groups: dict[str, list[int]] = {}
     for i, r in enumerate(rows):
         if r["solver"] == "mps":
@@ -189,10 +199,7 @@ def figure_pareto(
     ax.set_xlabel("wall time of the run (s)")
     ax.set_ylabel(f"RMS error of T at t = {ANSWER_TIME:g} (nondimensional)")
     ax.legend(fontsize=7)
-    ax.set_title(f"Run time against error, hot_blob. Regenerate: {command}", fontsize=8)
-    fig.savefig(out, dpi=130)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, "Run time against error, hot_blob.", command, axis=ax)
 
 
 def run_study(
@@ -209,10 +216,10 @@ def run_study(
     scene = study_scene(p.output_step)
     runs = conv.convergence_runs(p, scene)
     if not any(r.solver == "fipy" and r.grid == FIPY_GRID for r in runs):
-        runs.append(conv.grid_run(scene, "fipy", FIPY_GRID))
+        runs.append(grid_run(scene, "fipy", FIPY_GRID))
     for n in variant_counts(quick):
         for v in variants(quick):
-            runs.append(conv.mps_run(scene, n, "lattice", v.name, **v.changes))
+            runs.append(mps_run(scene, n, "lattice", v.name, **v.changes))
     data = conv.collect(runs, p, store, scheduler, progress)
     rows = [r for r in data.rows if abs(r["time"] - ANSWER_TIME) < 1e-12]
     front = pareto_front([r["wall_time"] for r in rows], [r["rms_T"] for r in rows])
@@ -224,13 +231,13 @@ def run_study(
     figure = figure_pareto(
         rows, front, out_dir / "fig_pareto.png", command, result.get("target_error")
     )
-    table = out_dir / "pareto_runs.csv"
-    _write_csv(table, [{**r, "on_front": i in front} for i, r in enumerate(rows)])
-    front_table = out_dir / "pareto_front.csv"
-    _write_csv(front_table, [rows[i] for i in front])
+    table = write_csv(
+        out_dir / "pareto_runs.csv", [{**r, "on_front": i in front} for i, r in enumerate(rows)]
+    )
+    front_table = write_csv(out_dir / "pareto_front.csv", [rows[i] for i in front])
     run_seconds = sum(r["wall_time"] for r in rows if math.isfinite(r["wall_time"]))
     markdown = _markdown(rows, front, result, data, command, quick)
-    markdown += conv.timing_note(started, run_seconds)
+    markdown += timing_note(started, run_seconds)
     numbers = {"front": [rows[i]["run"] for i in front], "answer": result}
     return StudyResult("pareto", markdown, [figure], [table, front_table], numbers)
 
@@ -248,7 +255,7 @@ def _answer_lines(result: dict) -> list[str]:
     ]
     if not result["target_resolved"]:
         lines.append(
-            f"  That is not above {conv.FLOOR_MARGIN:g}x the converged reference's own "
+            f"  That is not above {FLOOR_MARGIN:g}x the converged reference's own "
             f"estimated error ({target['reference_error_rms']:.1e}), so FiPy's error is not "
             f"resolved by this reference; the target used is {result['target_error']:.1e} "
             "(the larger of the two), a bound that favours MPS."
@@ -289,9 +296,9 @@ def _markdown(
         "## Run time against error (hot_blob)",
         "",
         f"Every run of the convergence study, FiPy at {FIPY_GRID} x {FIPY_GRID}, and MPS option "
-        f"variants at N = {', '.join(f'{n:,}' for n in variant_counts(quick))} (lattice; one "
+        f"variants at N = {format_counts(variant_counts(quick))} (lattice; one "
         f"change each from the defaults: {names}), as wall time against the RMS error of T at "
-        f"t = {ANSWER_TIME:g} against the grid-converged reference ({conv.METHOD} interpolation "
+        f"t = {ANSWER_TIME:g} against the grid-converged reference ({METHOD} interpolation "
         "for MPS). Wall times are of this loaded 2-core machine, two runs at a time; Numba "
         "compilation is not in them (each pool worker compiles before its first run).",
         "",
@@ -319,12 +326,12 @@ def _markdown(
             f"{'yes' if i in front else ''} |"
         )
     if data.failed:
-        lines += ["", "Runs that failed:", "", *conv.failure_lines(data.failed)]
+        lines += ["", "Runs that failed:", "", *failure_lines(data.failed)]
     lines += [
         "",
         "![Run time against error](fig_pareto.png)",
         "",
-        f"Tables: `pareto_runs.csv`, `pareto_front.csv`. Regenerate: `{command}`.",
+        tables_line(["pareto_runs.csv", "pareto_front.csv"], command),
         "",
     ]
     return "\n".join(lines)

@@ -1,15 +1,16 @@
-"""Stability stress tests of MPS (issue 7, must 3).
+"""Stability stress tests of MPS.
 
 Sweeps, each one change from the default MPS run on `hot_blob`: the Courant
 number, Ra, Pr, the initial disorder (jitter amplitude), the MPS method variants
-(issue 8, those mps.options accepts; comparisons.studies.variants), and in the full
+(those mps.options accepts; comparisons.studies.method_variants), and in the full
 set a long `benard` run to t = 1. Each run's outcome is one of
 
 - "stable, accurate": ran to its end, no drift, error below the threshold;
 - "stable, inaccurate": ran to its end, no drift, error above the threshold;
 - "stable, drifting": ran to its end, but the number-density deviation (or,
   for a run expected to settle, the kinetic energy) grows (DRIFT rules below);
-- "stopped by safety checks": `mps.run.SimulationBlowup`, with reason, step, time;
+- "stopped by safety checks": `mps.run.SimulationBlowup`, with reason, step, time
+  (`comparisons.studies.failures`);
 - "failed": any other error (its text is reported).
 
 Every run file (and every last-good state a stopped run left) is checked for
@@ -20,9 +21,7 @@ precedes any step, are NaN by construction and not counted).
 
 from __future__ import annotations
 
-import json
 import math
-import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,13 +29,36 @@ from typing import Any
 
 import numpy as np
 import xarray as xr
+from matplotlib.lines import Line2D
 
-from comparisons.executor import is_failure
+from comparisons.plots import new_figure, save_figure
 from comparisons.store import RunStore
-from comparisons.studies import convergence as conv
-from comparisons.studies.arrangement import StudyResult, _write_csv, study_start
+from comparisons.studies.common import (
+    FULL_LEVELS,
+    OUTPUT_STEP,
+    QUICK_LEVELS,
+    StudyResult,
+    StudyRun,
+    converged_reference,
+    execute,
+    format_number,
+    grid_run,
+    mps_run,
+    read_results,
+    run_wall_time,
+    study_scene,
+    study_start,
+    tables_line,
+    timing_note,
+    unique_runs,
+    write_csv,
+)
+from comparisons.studies.failures import failure_details, failure_record
+from comparisons.studies.measures import ERROR_TIMES, METHOD, particle_errors
+from comparisons.studies.method_variants import variants_named
 from mps.io import KIND_FLUID, read_run, scene_of
 from mps.scene import Scene, load_scene
+from reference.converged import load_converged_reference
 
 OUTCOMES = (
     "stable, accurate",
@@ -65,15 +87,14 @@ BOX_SLACK = 1e-12
 # Step quantities of the initial state (before any step) are NaN by construction in every
 # MPS run file (mps.stepper.State defaults): not defined, not a blow-up, so not counted.
 UNDEFINED_AT_START = ("dt", "ppe_residual", "ppe_iterations")
-BLOWUP = re.compile(r"stopped: (?P<reason>.*) at step (?P<step>\d+), t = (?P<time>[-+0-9.eEinfa]+)")
 
 
 @dataclass(frozen=True)
 class StressRun:
-    run: conv.StudyRun
-    sweep: str  # "courant", "Ra", "Pr", "jitter", "long"
+    run: StudyRun
+    sweep: str  # "courant", "Ra", "Pr", "jitter", "variant", "long"
     value: float
-    reference: conv.StudyRun | None  # a grid run of the same scene; None: the converged one
+    reference: StudyRun | None  # a grid run of the same scene; None: the converged one
     settles: bool = False  # kinetic energy expected to settle (energy-drift rule applies)
 
 
@@ -87,7 +108,7 @@ class StabilityPlan:
     ra_end_time: float
     reference_grid: int
     long_run: bool
-    # MPS method variants (issue 8) by name, run as their own sweep; None: every available one.
+    # MPS method variants by name, run as their own sweep; None: every available one.
     method_variants: tuple[str, ...] | None = None
 
 
@@ -130,9 +151,7 @@ def benard_long() -> Scene:
 
 
 def stress_runs(p: StabilityPlan) -> list[StressRun]:
-    from comparisons.studies.variants import variants_named
-
-    base = conv.study_scene(conv.OUTPUT_STEP)  # shares its default runs with convergence
+    base = study_scene(OUTPUT_STEP)  # shares its default runs with convergence
     out: list[StressRun] = []
     # Only the variants mps.options accepts; the value is the variant's place in this list.
     method = variants_named(p.method_variants)
@@ -166,16 +185,16 @@ def stress_runs(p: StabilityPlan) -> list[StressRun]:
     return out
 
 
-def _reference(scene: Scene, n: int, tag: str) -> conv.StudyRun:
+def _reference(scene: Scene, n: int, tag: str) -> StudyRun:
     """A projection run of a sweep's scene, labelled by the sweep value (labels are unique)."""
-    run = conv.grid_run(scene, "projection", n)
-    return conv.StudyRun(f"projection {n} {scene.name} {tag}", run.spec, "projection", grid=n)
+    run = grid_run(scene, "projection", n)
+    return StudyRun(f"projection {n} {scene.name} {tag}", run.spec, "projection", grid=n)
 
 
-def _mps(scene: Scene, n: int, arrangement: str, tag: str, changes: dict) -> conv.StudyRun:
-    run = conv.mps_run(scene, n, arrangement, **changes)
+def _mps(scene: Scene, n: int, arrangement: str, tag: str, changes: dict) -> StudyRun:
+    run = mps_run(scene, n, arrangement, **changes)
     label = f"MPS {scene.name} N={n} {tag}"
-    return conv.StudyRun(label, run.spec, "mps", arrangement, n, variant=tag)
+    return StudyRun(label, run.spec, "mps", arrangement, n, variant=tag)
 
 
 # --------------------------------------------------------------------------- checks
@@ -205,27 +224,6 @@ def file_problems(ds: xr.Dataset) -> list[str]:
                 f"particle {int(i)} at output {int(k)}, x = {x[k, i]:.6g}, y = {y[k, i]:.6g})"
             )
     return problems
-
-
-def failure_details(record: dict[str, Any]) -> dict[str, Any]:
-    """Outcome, reason, step and time of a failure record."""
-    error = str(record.get("error", ""))
-    match = BLOWUP.search(error)
-    if error.startswith("SimulationBlowup") and match:
-        return {
-            "outcome": "stopped by safety checks",
-            "reason": match["reason"],
-            "step": int(match["step"]),
-            "stop_time": float(match["time"]),
-            "error_text": error,
-        }
-    return {
-        "outcome": "failed",
-        "reason": error,
-        "step": record.get("step"),
-        "stop_time": record.get("time"),
-        "error_text": error,
-    }
 
 
 def density_drift(ds: xr.Dataset) -> float | None:
@@ -279,9 +277,9 @@ def _end_error(run: xr.Dataset, reference: xr.Dataset, converged: bool) -> tuple
     """RMS error of T at the run's end time against its reference."""
     end = float(run["time"].values[-1])
     if converged:
-        mm = conv.particle_errors(run, reference)  # at the error times; end = 0.005
+        mm = particle_errors(run, reference)  # at the error times; end = 0.005
         return float(mm["rms_T"].values[-1]), "converged reference"
-    mm = conv.metrics.mismatch_over_time(run, reference, conv.METHOD, times=[end])
+    mm = particle_errors(run, reference, times=[end])
     return float(mm["rms_T"].values[-1]), f"projection {reference['x'].size}"
 
 
@@ -294,24 +292,18 @@ def run_study(
     store: RunStore | None = None,
 ) -> StudyResult:
     started = time.perf_counter()
-    from reference.converged import load_converged_reference
-
     p = plan(quick)
     store, command = study_start("mpsbench study stability", quick, out_dir, store)
     stress = stress_runs(p)
     grid_refs = {s.reference.label: s.reference for s in stress if s.reference}
-    bar_run = conv.mps_run(conv.study_scene(conv.OUTPUT_STEP), BAR_PARTICLES, "lattice")
+    bar_run = mps_run(study_scene(OUTPUT_STEP), BAR_PARTICLES, "lattice")
     all_runs = [s.run for s in stress] + list(grid_refs.values()) + [bar_run]
-    unique = list({r.label: r for r in all_runs}.values())
-    paths = conv.execute(unique, store, scheduler, progress)
-    levels = conv.QUICK_LEVELS if quick else conv.FULL_LEVELS
-    converged = load_converged_reference(conv.converged_reference(levels, store.root, progress))
+    paths = execute(unique_runs(all_runs), store, scheduler, progress)
+    levels = QUICK_LEVELS if quick else FULL_LEVELS
+    converged = load_converged_reference(converged_reference(levels, store.root, progress))
 
     # The accuracy bar per N: the default-option run's error on the converged reference.
-    datasets: dict[str, xr.Dataset] = {}
-    for label, path in paths.items():
-        if not is_failure(path):
-            datasets[label] = read_run(path)
+    datasets, failed = read_results(paths)
     rows = []
     for s in stress:
         path = paths[s.run.label]
@@ -323,8 +315,8 @@ def run_study(
             "scene": s.run.spec.scene_name,
             "tag": s.run.variant,
         }
-        if is_failure(path):
-            record = json.loads(Path(path).read_text())
+        if s.run.label in failed:
+            record = failure_record(path)
             row.update(failure_details(record))
             row["wall_time"] = record.get("wall_time")
             last_good = record.get("last_good_state")
@@ -335,7 +327,7 @@ def run_study(
             continue
         ds = datasets[s.run.label]
         row["file_problems"] = "; ".join(file_problems(ds)) or "none"
-        row["wall_time"] = float(ds.attrs.get("run_wall_time", math.nan))
+        row["wall_time"] = run_wall_time(ds)
         row["steps"] = int(ds.attrs.get("steps", 0))
         reference = converged if s.reference is None else datasets.get(s.reference.label)
         if reference is None:
@@ -361,13 +353,12 @@ def run_study(
                 row["settles"],
             )
     figure = figure_maps(rows, out_dir / "fig_stability_maps.png", command)
-    table = out_dir / "stability_runs.csv"
-    _write_csv(table, rows)
+    table = write_csv(out_dir / "stability_runs.csv", rows)
     run_seconds = sum(
         float(r["wall_time"]) for r in rows if isinstance(r.get("wall_time"), (int, float))
     )
     markdown = _markdown(rows, bar_run.label, bar_error, p, command)
-    markdown += conv.timing_note(started, run_seconds)
+    markdown += timing_note(started, run_seconds)
     numbers = {
         "accuracy_bar": threshold,
         "outcomes": {r["run"]: r["outcome"] for r in rows},
@@ -379,16 +370,13 @@ def run_study(
 
 
 def figure_maps(rows: list[dict[str, Any]], out: Path, command: str) -> Path:
-    import matplotlib.pyplot as plt
-    from matplotlib.lines import Line2D
-
     sweeps = [
         s
         for s in ("courant", "Ra", "Pr", "jitter", "variant", "long")
         if any(r["sweep"] == s for r in rows)
     ]
     counts = sorted({r["particles"] for r in rows})
-    fig, axes = plt.subplots(
+    fig, axes = new_figure(
         1,
         len(sweeps),
         figsize=(3.2 * len(sweeps) + 1.5, 1.2 + 0.9 * len(counts)),
@@ -414,8 +402,7 @@ def figure_maps(rows: list[dict[str, Any]], out: Path, command: str) -> Path:
                 color=OUTCOME_COLOURS[r["outcome"]],
                 edgecolors="k",
             )
-            err = r.get("error")
-            text = f"{err:.1e}" if isinstance(err, float) and math.isfinite(err) else ""
+            text = format_number(r.get("error"), ".1e", missing="")
             if r["outcome"] == "stopped by safety checks":
                 text = f"t={r['stop_time']:.2g}"
             if text:
@@ -449,15 +436,11 @@ def figure_maps(rows: list[dict[str, Any]], out: Path, command: str) -> Path:
         for o, c in OUTCOME_COLOURS.items()
     ]
     fig.legend(handles=handles, loc="outside lower center", ncol=len(OUTCOMES), fontsize=7)
-    fig.suptitle(
-        f"Stability maps: outcome of each run (RMS error of T at its end, or the time it was "
-        "stopped, above). "
-        f"Regenerate: {command}",
-        fontsize=8,
+    caption = (
+        "Stability maps: outcome of each run (RMS error of T at its end, or the time it was "
+        "stopped, above)."
     )
-    fig.savefig(out, dpi=130)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, caption, command)
 
 
 def _markdown(
@@ -465,7 +448,7 @@ def _markdown(
 ) -> str:
     bars = (
         f"{ACCURACY_FACTOR * bar_error:.2e} = {ACCURACY_FACTOR:g} x {bar_error:.2e}, the error of "
-        f"{bar_label} at t = {conv.ERROR_TIMES[-1]:g}"
+        f"{bar_label} at t = {ERROR_TIMES[-1]:g}"
         if math.isfinite(bar_error)
         else f"not available: {bar_label} did not finish, so no run is called accurate"
     )
@@ -477,7 +460,7 @@ def _markdown(
         f"runs of the same scene on {p.reference_grid} x {p.reference_grid} cells, the others "
         "use the grid-converged reference. Rules:",
         "",
-        f"- accurate: RMS error of T at the run's end ({conv.METHOD} interpolation) at most "
+        f"- accurate: RMS error of T at the run's end ({METHOD} interpolation) at most "
         f"{ACCURACY_FACTOR:g}x that of the default run at N = {BAR_PARTICLES:,} (bar: {bars});",
         f"- drifting: mean density_deviation_rms over the last quarter of the run above "
         f"{DRIFT_FACTOR:g}x its mean over the second quarter; for runs expected to settle "
@@ -494,8 +477,7 @@ def _markdown(
         "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        err = r.get("error")
-        err_s = f"{err:.2e}" if isinstance(err, float) and math.isfinite(err) else "-"
+        err_s = format_number(r.get("error"))
         drift = r.get("density_drift")
         drift_s = f"{drift:.2f}" if isinstance(drift, float) else "-"
         wall = r.get("wall_time")
@@ -525,7 +507,7 @@ def _markdown(
         "",
         "![Stability maps](fig_stability_maps.png)",
         "",
-        f"Table: `stability_runs.csv`. Regenerate: `{command}`.",
+        tables_line(["stability_runs.csv"], command),
         "",
     ]
     return "\n".join(lines)

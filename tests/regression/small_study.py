@@ -35,6 +35,7 @@ def small_study_metrics(tolerance: float | None = None) -> dict[str, float]:
     """The metrics; `tolerance` overrides the MPS linear-solver tolerance (default 1e-8)."""
     from comparisons import metrics
     from comparisons.interpolate import particle_run_to_grid
+    from comparisons.mismatch import field_mismatch
     from mps.io import KIND_FLUID
     from mps.options import MPSOptions
     from mps.run import run_mps
@@ -63,9 +64,7 @@ def small_study_metrics(tolerance: float | None = None) -> dict[str, float]:
             out[f"{key}_kinetic_energy"] = metrics.energy_metrics_from_fields(ds, t)[
                 "kinetic_energy"
             ]
-            out[f"{key}_rms_T_vs_projection"] = metrics.field_mismatch(T_grid, reference, t)[
-                "rms_T"
-            ]
+            out[f"{key}_rms_T_vs_projection"] = field_mismatch(T_grid, reference, t)["rms_T"]
         out[f"{arrangement}_steps"] = float(ds.attrs["steps"])
     for t in TIMES:
         k = int(np.argmin(np.abs(reference["time"].values - t)))

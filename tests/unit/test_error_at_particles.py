@@ -1,4 +1,4 @@
-"""The at-particles error (comparisons.metrics.error_at_particles): the grid reference sampled
+"""The at-particles error (comparisons.at_particles.error_at_particles): the grid reference sampled
 at the fluid particles, its walls, its floor, and the study rows that carry it.
 
 Measured values (2026-12-15, this machine, float64) are written beside every tolerance; the
@@ -9,8 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from comparisons import metrics
+from comparisons import at_particles, metrics
 from comparisons.interpolate import jittered_positions
+from comparisons.studies import common, measures
 from comparisons.studies import convergence as conv
 from mps.io import KIND_FLUID, KIND_WALL, grid_dataset, particle_dataset
 from mps.scene import InitialTemperature, Perturbation, Scene, Wall, load_scene
@@ -144,7 +145,7 @@ def rms(d):
 
 def test_an_exact_smooth_field_at_jittered_particles_is_at_the_spline_level():
     points = jittered_positions(2500)
-    out = metrics.error_at_particles(particle_run(FIXED, points), reference_run(FIXED))
+    out = at_particles.error_at_particles(particle_run(FIXED, points), reference_run(FIXED))
     # The bicubic spline's own error on 50 cells: measured 2.08e-8 RMS, 8.47e-8 max (the
     # jittered lattice of 2,500 sits within 0.1 l0 of the cell centres; uniformly random
     # points see 2.15e-7, next test).
@@ -164,7 +165,7 @@ def test_finer_reference_cells_lower_the_spline_error_at_fourth_order():
     points = np.random.default_rng(3).uniform(0.0, 1.0, (4000, 2))
     errors = [
         float(
-            metrics.error_at_particles(particle_run(FIXED, points), reference_run(FIXED, n))[
+            at_particles.error_at_particles(particle_run(FIXED, points), reference_run(FIXED, n))[
                 "rms_T"
             ][1]
         )
@@ -186,10 +187,10 @@ def test_a_known_perturbation_at_the_particles_is_measured_exactly():
     values = dict(zip(map(tuple, points), exact + delta))
     run = particle_run(FIXED, points, lambda x, y: np.array([values[p] for p in zip(x, y)]))
     reference = reference_run(FIXED)
-    out = metrics.error_at_particles(run, reference)
+    out = at_particles.error_at_particles(run, reference)
     c = centres(50)
     X, Y = np.meshgrid(c, c)
-    sampled = metrics.wall_aware_sampler(FIXED.initial_T(X, Y), c, c, FIXED)(
+    sampled = at_particles.wall_aware_sampler(FIXED.initial_T(X, Y), c, c, FIXED)(
         points[:, 0], points[:, 1]
     )
     sampling_error = sampled - exact  # measured 2.08e-8 RMS
@@ -207,7 +208,7 @@ def test_the_floor_is_the_level_difference_at_the_particles():
     eps = 1e-3
     # levels (coarser, finest): the coarser one is off by eps * T.
     reference = reference_run(FIXED, levels=[lambda T: (1.0 + eps) * T, lambda T: T])
-    out = metrics.error_at_particles(particle_run(FIXED, points), reference)
+    out = at_particles.error_at_particles(particle_run(FIXED, points), reference)
     exact = FIXED.initial_T(points[:, 0], points[:, 1])
     # The spline is linear in its data, so the sampled difference is eps * the sampled T;
     # against eps * RMS(exact T): measured relative difference 3.2e-8 (the spline's error).
@@ -219,7 +220,7 @@ def test_the_floor_is_the_level_difference_at_the_particles():
     )
     # Without levels, the reference's T_error_rms is its uncertainty.
     stored = reference_run(FIXED, error_rms=2e-4)
-    out = metrics.error_at_particles(particle_run(FIXED, points), stored, floor_field=None)
+    out = at_particles.error_at_particles(particle_run(FIXED, points), stored, floor_field=None)
     np.testing.assert_array_equal(out["reference_uncertainty_rms"], 2e-4)
     np.testing.assert_array_equal(out["at_particles_floor_rms"], 2e-4)
 
@@ -241,7 +242,7 @@ def test_particles_within_half_a_cell_of_the_walls_are_not_clipped(
     n = 50
     h = 1.0 / n
     points = near_wall_points(h)
-    out = metrics.error_at_particles(
+    out = at_particles.error_at_particles(
         particle_run(scene, points, walls=False), reference_run(scene, n), floor_field=None
     )
     # Against the exact field at the particles (they carry it): at the spline's level,
@@ -271,28 +272,28 @@ def test_three_ghost_layers_keep_the_near_wall_error_at_the_interior_level():
     exact = FIXED.initial_T(points[:, 0], points[:, 1])
     error = {
         layers: rms(
-            metrics.wall_aware_sampler(FIXED.initial_T(X, Y), c, c, FIXED, layers)(
+            at_particles.wall_aware_sampler(FIXED.initial_T(X, Y), c, c, FIXED, layers)(
                 points[:, 0], points[:, 1]
             )
             - exact
         )
-        for layers in (1, metrics.GHOST_LAYERS)
+        for layers in (1, at_particles.GHOST_LAYERS)
     }
     # Measured: one layer 1.41e-7, three layers 2.65e-8 (interior, jittered: 2.08e-8).
-    assert error[metrics.GHOST_LAYERS] < 5.3e-8
-    assert error[1] > 3.0 * error[metrics.GHOST_LAYERS]
+    assert error[at_particles.GHOST_LAYERS] < 5.3e-8
+    assert error[1] > 3.0 * error[at_particles.GHOST_LAYERS]
 
 
 def test_bad_inputs_are_named():
     points = jittered_positions(625)
     run = particle_run(FIXED, points)
     with pytest.raises(metrics.MetricError, match="must be a particle run"):
-        metrics.error_at_particles(reference_run(FIXED), reference_run(FIXED))
+        at_particles.error_at_particles(reference_run(FIXED), reference_run(FIXED))
     with pytest.raises(metrics.MetricError, match="floor_field"):
-        metrics.error_at_particles(run, reference_run(FIXED), floor_field="hot_blob")
+        at_particles.error_at_particles(run, reference_run(FIXED), floor_field="hot_blob")
     shifted = reference_run(FIXED).assign_coords(x=centres(50) + 0.01)
     with pytest.raises(metrics.MetricError, match="tile the box"):
-        metrics.error_at_particles(run, shifted)
+        at_particles.error_at_particles(run, shifted)
 
 
 # --------------------------------------------------------------------------- (iv) study rows
@@ -306,11 +307,11 @@ def test_convergence_rows_carry_the_at_particles_error_and_fit_it(tmp_path):
     points = jittered_positions(625)
     # The particles carry the exact initial T plus 0.02: an error far above both floors.
     run = particle_run(scene, points, lambda x, y: scene.initial_T(x, y) + 0.02)
-    mps = conv.mps_run(scene, 625, "jitter")
-    grid = conv.grid_run(scene, "projection", 40)
-    rows = conv.error_rows([mps, grid], {mps.label: run, grid.label: reference}, reference)
-    assert len(rows) == 2 * len(conv.ERROR_TIMES)
-    direct = metrics.error_at_particles(run, reference, conv.ERROR_TIMES)
+    mps = common.mps_run(scene, 625, "jitter")
+    grid = common.grid_run(scene, "projection", 40)
+    rows = measures.error_rows([mps, grid], {mps.label: run, grid.label: reference}, reference)
+    assert len(rows) == 2 * len(measures.ERROR_TIMES)
+    direct = at_particles.error_at_particles(run, reference, measures.ERROR_TIMES)
     for row in rows:
         for key in (
             "rms_T_at_particles",
@@ -368,7 +369,7 @@ def _synthetic_rows():
                 "resolved": False,
                 "rms_T_at_particles": 0.5 * l0**1.5,
                 "at_particles_floor_rms": 1e-5,
-                "resolved_at_particles": conv.resolved_at_particles(0.5 * l0**1.5, 1e-5),
+                "resolved_at_particles": measures.resolved_at_particles(0.5 * l0**1.5, 1e-5),
             }
         )
     return rows
@@ -376,7 +377,7 @@ def _synthetic_rows():
 
 def test_orders_fit_the_at_particles_error_against_its_own_floor():
     rows = _synthetic_rows()
-    rows[-1]["resolved_at_particles"] = conv.resolved_at_particles(1.5e-5, 1e-5)  # 1.5x: out
+    rows[-1]["resolved_at_particles"] = measures.resolved_at_particles(1.5e-5, 1e-5)  # 1.5x: out
     rows[-1]["rms_T_at_particles"] = 1.5e-5
     fits = conv.orders(rows)[("MPS (b) lattice", 0.005)]
     assert "l0" not in fits and len(fits["left_out"]) == 3  # the linear error: no fit
@@ -392,7 +393,7 @@ def test_orders_fit_the_at_particles_error_against_its_own_floor():
 
 def test_the_report_line_takes_the_orders_from_the_studies():
     from comparisons.report import at_particles_orders_line, study_answers
-    from comparisons.studies.arrangement import StudyResult
+    from comparisons.studies.common import StudyResult
 
     summary = [
         {

@@ -8,20 +8,22 @@ import pytest
 from comparisons.interpolate import interpolation_error, lattice_positions
 from comparisons.metrics import (
     MetricError,
-    common_times,
     composition_spread_area,
     diagnostic,
     energy_metrics_from_fields,
-    field_mismatch,
     heavy_fraction_above,
     heavy_mean_height,
     hot_centroid_height,
+    plume_top,
+    temperature_centroid_height,
+)
+from comparisons.mismatch import (
+    common_times,
+    field_mismatch,
     max_difference,
     mismatch_over_time,
-    plume_top,
     reference_on_grid,
     rms_difference,
-    temperature_centroid_height,
 )
 from mps.io import KIND_FLUID, KIND_WALL, grid_dataset, particle_dataset
 from mps.scene import load_scene

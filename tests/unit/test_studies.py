@@ -1,4 +1,4 @@
-"""Study logic of issue 7: order fits, the Pareto front, stability outcomes, file checks.
+"""Study logic: order fits, the Pareto front, stability outcomes, failure records, file checks.
 
 Fast: no real solver runs here, except one tiny MPS run that the safety checks stop
 (the real blow-up path: failure record, reason/step/time, a clean last-good file).
@@ -13,8 +13,8 @@ import pytest
 from comparisons import executor
 from comparisons.executor import register_solver, run_specs
 from comparisons.store import RunSpec, RunStore
+from comparisons.studies import common, failures, measures, pareto, stability
 from comparisons.studies import convergence as conv
-from comparisons.studies import pareto, stability
 from mps.io import KIND_FLUID, particle_dataset, read_run
 from mps.scene import load_scene
 
@@ -26,7 +26,7 @@ SCENE = load_scene("hot_blob")
 
 def test_fit_order_recovers_an_exact_power_law():
     l0 = np.array([0.04, 0.02, 0.01, 0.005])
-    fit = conv.fit_order(l0, 3.0 * l0**1.7)
+    fit = measures.fit_order(l0, 3.0 * l0**1.7)
     assert fit.slope == pytest.approx(1.7, rel=1e-12)
     assert fit.stderr == pytest.approx(0.0, abs=1e-12)
     assert fit.predict(0.0025) == pytest.approx(3.0 * 0.0025**1.7, rel=1e-10)
@@ -36,7 +36,7 @@ def test_fit_order_recovers_an_exact_power_law():
 def test_fit_order_standard_error_matches_least_squares(rng):
     l0 = np.array([0.04, 0.02, 0.01, 0.005, 0.0025])
     noise = np.exp(rng.normal(0.0, 0.1, l0.size))
-    fit = conv.fit_order(l0, 0.5 * l0**2 * noise)
+    fit = measures.fit_order(l0, 0.5 * l0**2 * noise)
     # The textbook slope variance: s^2 / sum((x - mean x)^2), s^2 = SSR / (n - 2).
     x, y = np.log(l0), np.log(0.5 * l0**2 * noise)
     slope, intercept = np.polyfit(x, y, 1)
@@ -48,7 +48,7 @@ def test_fit_order_standard_error_matches_least_squares(rng):
 
 
 def test_fit_order_two_points_has_no_standard_error():
-    fit = conv.fit_order([0.02, 0.01], [4e-2, 1e-2])
+    fit = measures.fit_order([0.02, 0.01], [4e-2, 1e-2])
     assert fit.slope == pytest.approx(2.0)
     assert math.isnan(fit.stderr)
 
@@ -62,8 +62,8 @@ def test_fit_order_two_points_has_no_standard_error():
     ],
 )
 def test_fit_order_rejects_bad_input(x, e, match):
-    with pytest.raises(conv.StudyError, match=match):
-        conv.fit_order(x, e)
+    with pytest.raises(common.StudyError, match=match):
+        measures.fit_order(x, e)
 
 
 def test_orders_leave_out_unresolved_points():
@@ -278,7 +278,7 @@ def test_classify(error, drift, growth, settles, outcome):
 
 
 def test_failure_details_other_errors_are_failed():
-    details = stability.failure_details({"error": "OptionsError: MPS option courant = 2: bad"})
+    details = failures.failure_details({"error": "OptionsError: MPS option courant = 2: bad"})
     assert details["outcome"] == "failed" and "courant" in details["reason"]
 
 
@@ -306,7 +306,7 @@ def test_a_blowup_through_the_executor_is_classified_with_reason_step_and_time(
         [RunSpec("fake-blowup", SCENE, {"a": 1})], store=store, workers=1, progress=False
     )
     assert executor.is_failure(path)
-    details = stability.failure_details(json.loads(path.read_text()))
+    details = failures.failure_details(json.loads(path.read_text()))
     assert details["outcome"] == "stopped by safety checks"
     assert details["reason"] == "particle 7 has a non-finite u (nan)"
     assert (details["step"], details["stop_time"]) == (12, 0.000125)
@@ -327,7 +327,7 @@ def test_a_real_mps_blowup_leaves_a_clean_last_good_file(tmp_path):
     assert executor.is_failure(path), "expected the safety checks to stop this run"
     assert not store.path_for(spec).exists()
     record = json.loads(path.read_text())
-    details = stability.failure_details(record)
+    details = failures.failure_details(record)
     assert details["outcome"] == "stopped by safety checks"
     assert details["step"] >= 1 and details["stop_time"] > 0.0
     last_good = read_run(record["last_good_state"])
@@ -381,10 +381,10 @@ def test_pareto_target_is_never_below_the_reference_error():
 @pytest.mark.parametrize("quick", [True, False])
 def test_convergence_and_pareto_plans_build_valid_specs(quick):
     p = conv.plan(quick)
-    scene = conv.study_scene(p.output_step)
+    scene = common.study_scene(p.output_step)
     runs = conv.convergence_runs(p, scene)
     runs += [
-        conv.mps_run(scene, n, "lattice", v.name, **v.changes)
+        common.mps_run(scene, n, "lattice", v.name, **v.changes)
         for n in pareto.variant_counts(quick)
         for v in pareto.variants(quick)
     ]
@@ -394,7 +394,7 @@ def test_convergence_and_pareto_plans_build_valid_specs(quick):
     assert counts == ({625, 2500, 10000} if quick else {625, 2500, 10000, 40000, 160000})
     assert {"lattice", "jitter"} <= {r.arrangement for r in runs}
     # relaxed only where it exists: never made by a study
-    missing = set(conv.relaxed_missing(p.counts))
+    missing = set(common.relaxed_missing(p.counts))
     assert not any(r.arrangement == "relaxed" and r.particles in missing for r in runs)
     series = {(r.arrangement, r.particles) for r in runs if r.variant == conv.SERIES_VARIANT}
     assert series == {(a, n) for a in ("lattice", "jitter") for n in p.series_variant_counts}
@@ -438,7 +438,7 @@ def test_heavy_layer_study_runs_the_variant_on_both_scenes():
 def test_the_report_answers_the_steady_benard_differences():
     from comparisons.report import study_answers
     from comparisons.studies import heavy_layer
-    from comparisons.studies.arrangement import StudyResult
+    from comparisons.studies.common import StudyResult
 
     def row(solver, nu, vrms):
         return {"solver": solver, "nusselt_bottom": nu, "vrms": vrms}

@@ -1,5 +1,5 @@
-"""The MPS-variants study (comparisons/studies/variants.py): tables and answers from synthetic
-rows, and one tiny end-to-end run through the executor."""
+"""The MPS-variants study (comparisons/studies/variants.py and its variant_* modules): tables
+and answers from synthetic rows, and one tiny end-to-end run through the executor."""
 
 import json
 import math
@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from comparisons.store import RunStore
-from comparisons.studies import convergence as conv
+from comparisons.studies import common, measures, variant_answers, variant_rows
+from comparisons.studies import method_variants as mv
 from comparisons.studies import variants as va
 from mps.io import grid_dataset, particle_dataset, write_run
 from mps.scene import load_scene
@@ -42,7 +43,7 @@ def _row(
         "resolved": resolved and completed,
         "rms_T_at_particles": rms_at if completed else math.nan,
         "at_particles_floor": at_floor,
-        "resolved_at_particles": completed and rms_at > conv.FLOOR_MARGIN * at_floor,
+        "resolved_at_particles": completed and rms_at > measures.FLOOR_MARGIN * at_floor,
         "completed": completed,
         "outcome": "completed" if completed else "stopped: particle 1 left the box",
         "cpu_per_step": cpu if completed else math.nan,
@@ -68,14 +69,14 @@ def _synthetic(variants_errors, at_orders=None):
 
 
 VARIANTS = [
-    va.SEED,
-    va.MethodVariant("ppe hs", {"ppe_source": "hs"}),
-    va.MethodVariant("ppe mixed", {"ppe_source": "mixed"}),
-    va.MethodVariant("gradient corrected", {"gradient": "corrected"}),
-    va.MethodVariant("shifting fickian", {"shifting": "fickian"}),
+    mv.SEED,
+    mv.MethodVariant("ppe hs", {"ppe_source": "hs"}),
+    mv.MethodVariant("ppe mixed", {"ppe_source": "mixed"}),
+    mv.MethodVariant("gradient corrected", {"gradient": "corrected"}),
+    mv.MethodVariant("shifting fickian", {"shifting": "fickian"}),
 ]
 ERRORS = {
-    va.DEFAULT_NAME: (2e-2, 5e-2, 0.5, 0.010),
+    mv.DEFAULT_NAME: (2e-2, 5e-2, 0.5, 0.010),
     "ppe hs": (1.5e-2, 2e-2, 1.0, 0.012),  # best PPE source
     "ppe mixed": (1.8e-2, 3e-2, 0.8, 0.011),
     "gradient corrected": (1.6e-2, 2.4e-2, 1.6, 0.020),  # highest order
@@ -87,8 +88,8 @@ def _summary():
     rows = _synthetic(ERRORS)
     # (a)-(b) differences: the seed's 3e-2, hs 6e-3 (5x closer), the rest in between
     diffs = {name: {t: abs(e[1] - e[0]) for t in TIMES} for name, e in ERRORS.items()}
-    orders = va.variant_orders(rows, TIMES)
-    return rows, diffs, orders, va.summary_rows(VARIANTS, rows, diffs, orders, TIMES)
+    orders = variant_rows.variant_orders(rows, TIMES)
+    return rows, diffs, orders, variant_rows.summary_rows(VARIANTS, rows, diffs, orders, TIMES)
 
 
 def test_orders_recover_the_synthetic_power_law_and_leave_out_unresolved_points():
@@ -99,7 +100,7 @@ def test_orders_recover_the_synthetic_power_law_and_leave_out_unresolved_points(
         else r
         for r in rows
     ]
-    orders = va.variant_orders(rows, TIMES)
+    orders = variant_rows.variant_orders(rows, TIMES)
     for name, (_, _, order, _) in ERRORS.items():
         fit = orders[(name, 0.005)]["fit"]
         assert fit.slope == pytest.approx(order, rel=1e-10)
@@ -112,10 +113,10 @@ def test_at_particles_orders_use_their_own_error_and_floor():
     # The linear error of the seed's jitter runs is at its floor (unresolved); at the
     # particles the seed converges at 0.9 and gradient corrected at 2.1, except that
     # gradient corrected's N = 10000 run is within 2x its at-particles floor.
-    errors = {name: ERRORS[name] for name in (va.DEFAULT_NAME, "gradient corrected")}
-    rows = _synthetic(errors, at_orders={va.DEFAULT_NAME: 0.9, "gradient corrected": 2.1})
+    errors = {name: ERRORS[name] for name in (mv.DEFAULT_NAME, "gradient corrected")}
+    rows = _synthetic(errors, at_orders={mv.DEFAULT_NAME: 0.9, "gradient corrected": 2.1})
     rows = [
-        {**r, "resolved": False} if r["role"] == "jitter" and r["variant"] == va.DEFAULT_NAME else r
+        {**r, "resolved": False} if r["role"] == "jitter" and r["variant"] == mv.DEFAULT_NAME else r
         for r in rows
     ]
     rows = [
@@ -126,21 +127,21 @@ def test_at_particles_orders_use_their_own_error_and_floor():
         else r
         for r in rows
     ]
-    orders = va.variant_orders(rows, TIMES)
-    seed, gc = orders[(va.DEFAULT_NAME, 0.005)], orders[("gradient corrected", 0.005)]
+    orders = variant_rows.variant_orders(rows, TIMES)
+    seed, gc = orders[(mv.DEFAULT_NAME, 0.005)], orders[("gradient corrected", 0.005)]
     assert seed["fit"] is None and seed["left_out"] == [625, 2500, 10000]
     assert seed["fit_at_particles"].slope == pytest.approx(0.9, rel=1e-12)
     assert gc["used_at_particles"] == [625, 2500] and gc["left_out_at_particles"] == [10000]
     assert gc["fit_at_particles"].slope == pytest.approx(2.1, rel=1e-12)
-    summary = va.summary_rows(VARIANTS[:1] + VARIANTS[3:4], rows, {}, orders, TIMES)
+    summary = variant_rows.summary_rows(VARIANTS[:1] + VARIANTS[3:4], rows, {}, orders, TIMES)
     by = {r["variant"]: r for r in summary}
-    assert math.isnan(by[va.DEFAULT_NAME]["order_t0.005"])
-    assert by[va.DEFAULT_NAME]["order_at_particles_t0.005"] == pytest.approx(0.9, rel=1e-12)
+    assert math.isnan(by[mv.DEFAULT_NAME]["order_t0.005"])
+    assert by[mv.DEFAULT_NAME]["order_at_particles_t0.005"] == pytest.approx(0.9, rel=1e-12)
     assert by["gradient corrected"]["order_at_particles_t0.005"] == pytest.approx(2.1, rel=1e-12)
     assert by["gradient corrected"]["order_at_particles_counts_t0.005"] == "625 2500"
     assert by["gradient corrected"]["order_at_particles_left_out_t0.005"] == "10000"
     assert by["gradient corrected"]["at_particles_floor_max"] == 1e-5
-    text = "\n".join(va.answer_lines(summary, orders, TIMES, two_point=False))
+    text = "\n".join(variant_answers.answer_lines(summary, orders, TIMES, two_point=False))
     assert (
         "against its own floor): highest gradient corrected, 2.10 in l0 at t = 0.005 (jittered "
         "lattice, N = 625, 2,500 above 2x the floor, two-point fit); the seed's method: 0.90 "
@@ -152,7 +153,7 @@ def test_at_particles_orders_use_their_own_error_and_floor():
 def test_summary_rows_costs_are_ratios_to_the_seed():
     _, diffs, _, summary = _summary()
     by = {r["variant"]: r for r in summary}
-    assert by[va.DEFAULT_NAME]["cpu_per_step_ratio"] == 1.0
+    assert by[mv.DEFAULT_NAME]["cpu_per_step_ratio"] == 1.0
     assert by["gradient corrected"]["cpu_per_step_ratio"] == pytest.approx(2.0, rel=1e-12)
     assert by["ppe hs"]["error_b_t0.005"] == 2e-2
     assert by["ppe hs"]["difference_ab_t0.005"] == diffs["ppe hs"][0.005]
@@ -161,11 +162,13 @@ def test_summary_rows_costs_are_ratios_to_the_seed():
 
 
 def test_a_failed_run_has_no_cost_ratio_and_no_pair_error():
-    rows = _synthetic({va.DEFAULT_NAME: ERRORS[va.DEFAULT_NAME]})
+    rows = _synthetic({mv.DEFAULT_NAME: ERRORS[mv.DEFAULT_NAME]})
     rows += [
         _row("ppe hs", role, 2500, t, 0.0, completed=False) for t in TIMES for role in ("a", "b")
     ]
-    summary = va.summary_rows(VARIANTS[:2], rows, {}, va.variant_orders(rows, TIMES), TIMES)
+    summary = variant_rows.summary_rows(
+        VARIANTS[:2], rows, {}, variant_rows.variant_orders(rows, TIMES), TIMES
+    )
     hs = summary[1]
     assert hs["outcome_a"].startswith("stopped")
     assert math.isnan(hs["error_a_t0.005"]) and math.isnan(hs["cpu_per_step_ratio"])
@@ -174,7 +177,7 @@ def test_a_failed_run_has_no_cost_ratio_and_no_pair_error():
 
 def test_the_combination_takes_the_best_improving_variant_of_each_option():
     _, _, _, summary = _summary()
-    combo, note = va.pick_combination(summary, VARIANTS, 0.005)
+    combo, note = variant_rows.pick_combination(summary, VARIANTS, 0.005)
     # ppe: hs (max 2e-2) beats mixed (3e-2); gradient: corrected (2.4e-2); shifting is worse
     # than the seed (6e-2 > 5e-2) and is left out.
     assert combo.changes == {"gradient": "corrected", "ppe_source": "hs"}
@@ -184,14 +187,14 @@ def test_the_combination_takes_the_best_improving_variant_of_each_option():
 
 def test_no_combination_when_fewer_than_two_options_improve():
     _, _, _, summary = _summary()
-    only = [r for r in summary if r["variant"] in (va.DEFAULT_NAME, "ppe hs", "shifting fickian")]
-    combo, note = va.pick_combination(only, VARIANTS, 0.005)
+    only = [r for r in summary if r["variant"] in (mv.DEFAULT_NAME, "ppe hs", "shifting fickian")]
+    combo, note = variant_rows.pick_combination(only, VARIANTS, 0.005)
     assert combo is None and "improving: ppe hs" in note
 
 
 def test_answers_are_computed_from_the_rows():
     _, _, orders, summary = _summary()
-    text = "\n".join(va.answer_lines(summary, orders, TIMES, two_point=False))
+    text = "\n".join(variant_answers.answer_lines(summary, orders, TIMES, two_point=False))
     # closest (a)-(b): ppe hs, |2e-2 - 1.5e-2| = 5e-3 against the seed's 3e-2: 6.00x
     assert "**Which variant brings (a) and (b) closest?** ppe hs" in text
     assert "5.00e-03" in text and "3.00e-02" in text and "6.00x closer" in text
@@ -208,12 +211,12 @@ def test_answers_are_computed_from_the_rows():
 
 
 def test_answers_say_when_the_seed_is_closest_and_when_no_order_is_resolved():
-    rows = _synthetic({va.DEFAULT_NAME: ERRORS[va.DEFAULT_NAME], "ppe hs": ERRORS["ppe hs"]})
+    rows = _synthetic({mv.DEFAULT_NAME: ERRORS[mv.DEFAULT_NAME], "ppe hs": ERRORS["ppe hs"]})
     rows = [{**r, "resolved": False} if r["role"] == "jitter" else r for r in rows]
-    diffs = {va.DEFAULT_NAME: {t: 1e-2 for t in TIMES}, "ppe hs": {t: 4e-2 for t in TIMES}}
-    orders = va.variant_orders(rows, TIMES)
-    summary = va.summary_rows(VARIANTS[:2], rows, diffs, orders, TIMES)
-    text = "\n".join(va.answer_lines(summary, orders, TIMES, two_point=True))
+    diffs = {mv.DEFAULT_NAME: {t: 1e-2 for t in TIMES}, "ppe hs": {t: 4e-2 for t in TIMES}}
+    orders = variant_rows.variant_orders(rows, TIMES)
+    summary = variant_rows.summary_rows(VARIANTS[:2], rows, diffs, orders, TIMES)
+    text = "\n".join(variant_answers.answer_lines(summary, orders, TIMES, two_point=True))
     assert "None beats the seed's method" in text and "4.00x the seed's" in text
     assert "On the linear error onto the reference's cells: no variant has two resolved" in text
     # At the particles the same runs are resolved (their own floor is 1e-5): ppe hs 1.00.
@@ -221,10 +224,10 @@ def test_answers_say_when_the_seed_is_closest_and_when_no_order_is_resolved():
 
 
 def test_unavailable_variants_are_reported_with_the_options_error():
-    bogus = va.MethodVariant("ppe bogus", {"ppe_source": "bogus"})
-    ok, missing = va.available_variants((bogus, *va.SINGLE_VARIANTS[:1]))
+    bogus = mv.MethodVariant("ppe bogus", {"ppe_source": "bogus"})
+    ok, missing = mv.available_variants((bogus, *mv.SINGLE_VARIANTS[:1]))
     assert "ppe bogus" in missing and "ppe_source = 'bogus'" in missing["ppe bogus"]
-    assert [v.name for v in ok] == ([] if va.SINGLE_VARIANTS[0].name in missing else ["ppe hs"])
+    assert [v.name for v in ok] == ([] if mv.SINGLE_VARIANTS[0].name in missing else ["ppe hs"])
 
 
 def test_cost_of_a_run_file_and_of_a_failure_record():
@@ -247,7 +250,7 @@ def test_cost_of_a_run_file_and_of_a_failure_record():
         },
     ).assign_attrs(run_wall_time=5.0)
     ds["x"].values[0], ds["y"].values[0] = x, y
-    cost = va.cost_of(ds)
+    cost = variant_rows.cost_of(ds)
     assert cost["wall_per_step"] == pytest.approx(0.05)
     assert cost["cpu_per_step"] == pytest.approx(0.02)
     assert cost["wall_per_step_ppe_solve"] == pytest.approx(0.02)
@@ -257,7 +260,7 @@ def test_cost_of_a_run_file_and_of_a_failure_record():
         "crossed the top wall (x = 0.5, y = 1.1) at step 58, t = 0.00342262; last good state",
         "wall_time": 2.9,
     }
-    failed = va.failure_of(record)
+    failed = variant_rows.failure_of(record)
     assert failed["outcome"].startswith("stopped: particle 3 left the box")
     assert "at step 58, t = 0.003423" in failed["outcome"]
     assert failed["wall_per_step"] == pytest.approx(0.05) and not failed["completed"]
@@ -299,14 +302,14 @@ def test_a_tiny_study_runs_end_to_end(tmp_path):
     runs are cut to four here."""
     scene = load_scene("hot_blob").replace(end_time=0.0005, output_times=(0.0, 0.00025, 0.0005))
     reference = _initial_field_reference(tmp_path / "reference.nc", scene)
-    singles, _ = va.available_variants()
+    singles, _ = mv.available_variants()
     # Shifting exercises the most code of the study's inputs (Taylor-corrected T); any other
     # available variant will do when it is not built.
     singles = [v for v in singles if v.name == "shifting fickian"] or singles
     p = va.VariantsPlan(
         64,
         (64,),
-        conv.QUICK_LEVELS,
+        common.QUICK_LEVELS,
         error_times=(0.00025, 0.0005),
         scene=scene,
         reference_path=reference,

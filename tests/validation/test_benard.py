@@ -76,7 +76,7 @@ SEED_FAILS = pytest.mark.xfail(
 
 
 def _benard(end_time: float = STEADY_END):
-    from comparisons.studies.heavy_layer import STEADY_WINDOW
+    from comparisons.studies.heavy_layer_numbers import STEADY_WINDOW
 
     scene = load_scene("benard")
     first = round((end_time - STEADY_WINDOW) / SNAPSHOT_STEP)
@@ -86,7 +86,7 @@ def _benard(end_time: float = STEADY_END):
 
 
 def _steady(ds) -> dict[str, float]:
-    from comparisons.studies.heavy_layer import steady_values
+    from comparisons.studies.heavy_layer_numbers import steady_values
 
     return steady_values(ds)
 

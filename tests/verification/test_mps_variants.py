@@ -431,7 +431,7 @@ HOT_BLOB_VARIANTS = [
 @pytest.mark.slow
 @pytest.mark.parametrize("options, measured", HOT_BLOB_VARIANTS)
 def test_hot_blob_variant(options, measured):
-    from comparisons.studies.convergence import particle_errors
+    from comparisons.studies.measures import particle_errors
     from mps.io import read_run
 
     ds = run_mps(load_scene("hot_blob"), MPSOptions(particles=2500, **options), progress=False)

@@ -1,0 +1,172 @@
+"""What the heavy-layer study measures on a run: kinetic-energy maxima, the heavy fluid's
+height, the composition's spread, and benard's steady Nu and vrms against the references.
+
+The kinetic-energy maxima are found by one stated rule (`scipy.signal.find_peaks` with a
+prominence threshold, PEAK_PROMINENCE). The heavy fluid is C of the fluid particles (MPS)
+or the C field (grids). Steady values are means over the last STEADY_WINDOW of a benard
+run; their differences are taken from the mean of the free-slip references.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import xarray as xr
+from scipy.signal import find_peaks
+
+from comparisons import metrics
+from mps.io import KIND_FLUID, scene_of
+from mps.relaxed import regular_samples
+
+# The heavy layer's initial top (the scene's region y < 0.1).
+HEAVY_HEIGHT = 0.1
+# A kinetic-energy maximum counts when its prominence (scipy.signal.find_peaks) is at least
+# this fraction of the series' largest value. Chosen above the plain Benard run's own
+# decaying overturn oscillation after its first maximum (prominence 0.30 and 0.11 of the
+# maximum in FiPy at 64 x 64, measured 2026-12-14), so that Benard shows one maximum, as
+# in the seed, and what is counted for the heavy layer stands out more than that.
+PEAK_PROMINENCE = 0.35
+# Steady-state values are means over the last STEADY_WINDOW of a benard run.
+STEADY_WINDOW = 0.1
+BENARD_REFERENCES = ("projection", "fipy", "pypde")  # all support free-slip walls
+
+
+def kinetic_energy_series(ds: xr.Dataset) -> tuple[np.ndarray, np.ndarray]:
+    """(t, kinetic energy) of a run, without MPS samples on shortened landing steps.
+
+    See `mps.relaxed.regular_samples`: MPS velocity spikes for the one step that is
+    shortened to land on an output time; that sample is not the flow's state.
+    """
+    t, ke = ds["t_diag"].values, ds["kinetic_energy"].values
+    keep = np.isfinite(ke)
+    if ds.attrs.get("layout") == "particles":
+        keep &= regular_samples(ds)
+    return t[keep], ke[keep]
+
+
+def kinetic_energy_maxima(t: np.ndarray, ke: np.ndarray) -> list[tuple[float, float, float]]:
+    """(time, value, prominence) of each maximum with prominence >= PEAK_PROMINENCE x max."""
+    t = np.asarray(t, dtype=np.float64)
+    ke = np.asarray(ke, dtype=np.float64)
+    if ke.size < 3:
+        return []
+    peaks, props = find_peaks(ke, prominence=PEAK_PROMINENCE * float(np.max(ke)))
+    return [(float(t[k]), float(ke[k]), float(pr)) for k, pr in zip(peaks, props["prominences"])]
+
+
+def heavy_series(ds: xr.Dataset) -> dict[str, np.ndarray]:
+    """Heavy fluid's mean height and fraction above HEAVY_HEIGHT at each snapshot."""
+    times = ds["time"].values
+    height = np.full(times.size, math.nan)
+    above = np.full(times.size, math.nan)
+    particles = ds.attrs.get("layout") == "particles"
+    fluid = ds["kind"].values == KIND_FLUID if particles else None
+    for k in range(times.size):
+        C = ds["C"].values[k]
+        if particles:
+            y, C = ds["y"].values[k, fluid], C[fluid]
+        else:
+            y = ds["y"].values  # cell centres; every cell has the same area
+        height[k] = metrics.heavy_mean_height(y, C)
+        above[k] = metrics.heavy_fraction_above(y, C, HEAVY_HEIGHT)
+    return {"time": times, "mean_height": height, "fraction_above": above}
+
+
+def particle_composition_check(ds: xr.Dataset) -> dict[str, Any]:
+    """Heavy-particle count at every snapshot and the set of C values the fluid ever takes."""
+    fluid = ds["kind"].values == KIND_FLUID
+    C = ds["C"].values[:, fluid]
+    counts = np.count_nonzero(C == 1.0, axis=1)
+    values = np.unique(C)
+    return {
+        "heavy_count_first": int(counts[0]),
+        "heavy_count_min": int(counts.min()),
+        "heavy_count_max": int(counts.max()),
+        "C_values": [float(v) for v in values],
+    }
+
+
+def steady_values(ds: xr.Dataset, window: float = STEADY_WINDOW) -> dict[str, float]:
+    """Means over the last `window` of Nu (bottom, top) and vrms, and their relative spread.
+
+    Grid runs: every quantity from the diagnostics series. Particle runs: vrms and kinetic
+    energy from the diagnostics (at regular steps, see mps.relaxed.regular_samples); Nu
+    from the snapshots in the window by metrics.particle_wall_nusselt, whose along-wall
+    modes keep the particles' uneven spacing out of the wall mean. The run's own one-fit
+    diagnostic is kept as nusselt_<wall>_diagnostic: on the shifted corrected+fickian
+    arrangement it read 5.15 where the snapshot fit reads 4.86 (benard N = 2,500, t = 0.5,
+    2026-12-15).
+    """
+    t = ds["t_diag"].values
+    last = t >= t[-1] - window * (1.0 - 1e-9)
+    particles = ds.attrs.get("layout") == "particles" or "particle" in ds.dims
+    if particles:
+        last &= regular_samples(ds)
+    series = {
+        name: ds[name].values[last]
+        for name in ("nusselt_bottom", "nusselt_top", "vrms", "kinetic_energy")
+        if name in ds
+    }
+    if particles:
+        scene = scene_of(ds)
+        l0 = float(ds.attrs["mps_l0"])
+        times = ds["time"].values
+        snapshots = np.flatnonzero(times >= times[-1] - window * (1.0 - 1e-9))
+        fluid = ds["kind"].values == KIND_FLUID
+        # read once: .values of a file-backed variable reads the whole array each time
+        x, y, T = (ds[name].values[snapshots][:, fluid] for name in ("x", "y", "T"))
+        for wall in ("bottom", "top"):
+            name = f"nusselt_{wall}"
+            if name not in series:
+                continue
+            series[f"{name}_diagnostic"] = series[name]
+            series[name] = np.array(
+                [
+                    metrics.particle_wall_nusselt(x[k], y[k], T[k], scene, wall, l0)
+                    for k in range(snapshots.size)
+                ]
+            )
+    out: dict[str, float] = {}
+    for name in ("nusselt_bottom", "nusselt_top", "vrms", "kinetic_energy"):
+        if name not in series:
+            out[name] = math.nan
+    for name, values in series.items():
+        mean = float(np.mean(values))
+        out[name] = mean
+        out[f"{name}_spread"] = float((values.max() - values.min()) / abs(mean))
+    return out
+
+
+def wall_time(ds: xr.Dataset) -> float:
+    """The run's wall time (s): the whole solver call's, else the stepper's own."""
+    return float(ds.attrs.get("run_wall_time", ds.attrs.get("wall_time_total", math.nan)))
+
+
+def fipy_spread(ds: xr.Dataset) -> dict[str, float]:
+    """How far FiPy's composition field spreads: area with 0.05 < C < 0.95, and max C."""
+    area = ds["composition_spread_area"].values
+    cmax = ds["composition_max"].values
+    return {
+        "area_start": float(area[0]),
+        "area_end": float(area[-1]),
+        "area_max": float(np.max(area)),
+        "max_C_end": float(cmax[-1]),
+        "max_C_min": float(np.min(cmax)),
+    }
+
+
+def steady_differences(rows: list[dict[str, Any]]) -> dict[str, tuple[float, float]]:
+    """Each steady row's (Nu bottom, vrms) relative difference from the mean of the
+    BENARD_REFERENCES rows (nan without them), by solver."""
+    ref_rows = [r for r in rows if r["solver"] in BENARD_REFERENCES]
+    ref_nu = float(np.mean([r["nusselt_bottom"] for r in ref_rows])) if ref_rows else math.nan
+    ref_vrms = float(np.mean([r["vrms"] for r in ref_rows])) if ref_rows else math.nan
+    return {
+        r["solver"]: (
+            (r["nusselt_bottom"] - ref_nu) / ref_nu,
+            (r["vrms"] - ref_vrms) / ref_vrms,
+        )
+        for r in rows
+    }
