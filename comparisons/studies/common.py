@@ -27,7 +27,7 @@ from comparisons.executor import is_failure, run_specs
 from comparisons.store import RunSpec, RunStore
 from mps.io import atomic_write_text, read_run
 from mps.options import MPSOptions
-from mps.provenance import solver_code_hash
+from mps.provenance import code_hash
 from mps.relaxed import relaxed_available
 from mps.scene import Scene, load_scene
 from reference.converged import make_converged_reference
@@ -167,10 +167,11 @@ def run_wall_time(ds: xr.Dataset) -> float:
 
 
 def converged_reference(levels: tuple[int, int, int], root: Path, progress: bool) -> Path:
-    """The grid-converged hot_blob reference, made once per levels and solver code."""
+    """The grid-converged hot_blob reference, made once per levels and per content of the
+    code that makes it (reference.converged and the projection solver it runs)."""
     path = (
         root / "converged" / f"hot_blob-{'-'.join(map(str, levels))}-"
-        f"{solver_code_hash('projection')}.nc"
+        f"{code_hash(('reference.converged',))}.nc"
     )
     if not path.exists():
         make_converged_reference(path, levels=levels, progress=progress)

@@ -381,7 +381,7 @@ def test_quasi_compressible_solve_is_not_projected():
 
 # hot_blob N = 2500 from the lattice to t = 0.005 (2026-12-14). RMS error of T against the
 # grid-converged reference (runs/converged/hot_blob-50-100-200-*.nc, linear interpolation,
-# as comparisons.studies.convergence.particle_errors) at t = 0.005. Bounds 1.3 x measured.
+# as comparisons.studies.measures.particle_errors) at t = 0.005. Bounds 1.3 x measured.
 HOT_BLOB_BLOWS_UP = pytest.mark.xfail(
     raises=SimulationBlowup,
     strict=True,
