@@ -119,7 +119,7 @@ def test_references_agree_on_steady_benard(reference_steady):
 )
 def test_mps_steady_benard_moves_toward_the_references_with_N(reference_steady, method):
     """MPS from a lattice at N = 2,500 and 10,000 against the references' mean: at 10,000
-    both Nu bottom and vrms are closer than at 2,500 (the issue's convergence requirement)."""
+    both Nu bottom and vrms are closer than at 2,500: a method that converges gets closer with N."""
     ref = {
         q: np.mean([r[q] for r in reference_steady.values()]) for q in ("nusselt_bottom", "vrms")
     }

@@ -1,4 +1,4 @@
-"""FiPy against the MAC projection reference on hot_blob (issue 4 verification).
+"""FiPy against the MAC projection reference on hot_blob: two independent grid methods agree.
 
 Measured 2026-12-14, T at t = 0.005, the coarse grid's cell centres, the fine
 field by bicubic spline:

@@ -1,4 +1,4 @@
-"""The MPS variants of issue 8 against the analytic scenes, hot_blob and onset.
+"""The MPS method variants (mps.options) against the analytic scenes, hot_blob and onset.
 
 Every variant is an option of the stepper (mps/options.py): ppe_source (density | hs |
 hs-ecs | mixed), gradient (min-reference | corrected | lsmps), laplacian (standard |
