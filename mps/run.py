@@ -1,17 +1,17 @@
-"""The MPS time loop: time-step control, output, diagnostics, safety and checkpoints.
+"""The MPS solver on the run driver (mps.driver): time-step control, safety, run files.
 
 - dt = min(Courant limit C l0 / max speed, sqrt(C l0 / max buoyancy
   acceleration) from rest, explicit diffusion limits), shortened so every
   output time is hit exactly (and split in two when the last step before an
   output would otherwise be tiny). A run with no limit at all (implicit
   diffusion of a fluid at rest) steps by the diagnostics interval.
-- Diagnostics are sampled at the first step at or after each multiple of the
-  scene's diagnostics interval (dt is not cut to hit them: that would
-  multiply the steps of hot_blob by about 2.5); t_diag holds the actual time
+- Diagnostics are sampled at the first step at or after each diagnostics time
+  (mps.driver.event_times: dt is not cut to hit them); t_diag holds the actual time
   of each sample, so samples are at least one interval apart.
 - Safety: after every step, a non-finite value or a fluid particle outside
-  the box stops the run with `SimulationBlowup` naming particle, step and
-  time; the last good state is written first (``<out>.lastgood.nc``).
+  the box stops the run with `SimulationBlowup` (a mps.driver.RunStopped naming
+  reason, particle, position, step and time); the driver writes the last good
+  state first (``<out>.lastgood.nc``).
 - Checkpoints every K steps (``<out>.checkpoint.nc``); ``resume=True``
   continues from one to the same result as an uninterrupted run (the AMG
   hierarchy is rebuilt at the first step after every checkpoint in both).
@@ -21,25 +21,36 @@ from __future__ import annotations
 
 import json
 import math
-import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import xarray as xr
 
-from mps import io
+from mps import driver, io
 from mps.arrangements import resolve
+from mps.driver import TIME_EPS, RunStopped, checkpoint_path, lastgood_path
 from mps.options import MPSOptions, OptionsError
 from mps.particles import build_system
 from mps.scene import Scene
 from mps.scheme import scheme_for
 from mps.stepper import State, Stepper
 
+__all__ = [
+    "TIME_EPS",
+    "MPSRun",
+    "SimulationBlowup",
+    "checkpoint_path",
+    "lastgood_path",
+    "prepare",
+    "run_mps",
+    "simulate",
+]
+
 SOLVER = "mps"
 CHECKPOINT_FIELDS = ("x", "y", "u", "v", "p", "T", "C", "q")
-# Relative slack when comparing times (output and diagnostics times are hit to rounding).
-TIME_EPS = 1e-12
+SNAPSHOT_FIELDS = ("x", "y", "u", "v", "p", "T")
 # A run whose stable time step falls below this fraction of the largest one it has had is
 # stopped as blown up: the flow has run away while every value is still finite and every
 # particle inside (measured 2026-12-15: two hot_blob runs at N = 10,000 from the lattice
@@ -49,16 +60,9 @@ TIME_EPS = 1e-12
 DT_COLLAPSE = 1e-4
 
 
-class SimulationBlowup(RuntimeError):
-    """The run produced a non-finite value or lost a particle through a wall."""
-
-
-def checkpoint_path(out: Path) -> Path:
-    return Path(out).with_suffix(".checkpoint.nc")
-
-
-def lastgood_path(out: Path) -> Path:
-    return Path(out).with_suffix(".lastgood.nc")
+class SimulationBlowup(RunStopped):
+    """The MPS run produced a non-finite value, lost a particle through a wall, or its
+    time step collapsed (fields: see mps.driver.RunStopped)."""
 
 
 def prepare(scene: Scene, options: MPSOptions, temperature_rule: str = "mirror") -> Stepper:
@@ -90,32 +94,6 @@ def diagnostic_names(stepper: Stepper) -> tuple[str, ...]:
     return tuple(names)
 
 
-class Recorder:
-    """Snapshots and diagnostic samples collected during a run."""
-
-    def __init__(self, names: tuple[str, ...], with_C: bool) -> None:
-        self.names = names
-        self.with_C = with_C
-        self.snap_times: list[float] = []
-        self.snaps: dict[str, list[np.ndarray]] = {
-            k: [] for k in ("x", "y", "u", "v", "p", "T") + (("C",) if with_C else ())
-        }
-        self.t_diag: list[float] = []
-        self.diag: dict[str, list[float]] = {k: [] for k in names}
-
-    def snapshot(self, stepper: Stepper, state: State) -> None:
-        fields = full_fields(stepper, state)
-        self.snap_times.append(state.t)
-        for k in self.snaps:
-            self.snaps[k].append(fields[k])
-
-    def sample(self, stepper: Stepper, state: State) -> None:
-        values = stepper.diagnostics(state, self.names)
-        self.t_diag.append(state.t)
-        for k in self.names:
-            self.diag[k].append(values[k])
-
-
 def full_fields(stepper: Stepper, state: State) -> dict[str, np.ndarray]:
     """Fields over all particles: ghosts carry their boundary values."""
     hood = stepper.neighbourhood or stepper.find_neighbours(state)
@@ -138,79 +116,11 @@ def full_fields(stepper: Stepper, state: State) -> dict[str, np.ndarray]:
     return out
 
 
-def _extra_attrs(stepper: Stepper, stop_reason: str, state: State) -> dict[str, Any]:
-    s = stepper.system
-    a = s.arrangement
-    c = s.constants
-    return {
-        "mps_lattice": a.lattice,
-        "mps_dx": a.dx,
-        "mps_dy": a.dy,
-        "mps_nx": a.nx,
-        "mps_ny": a.ny,
-        "mps_l0": s.l0,
-        "mps_arrangement_source": a.source,
-        "n_fluid": s.n_fluid,
-        "n_wall": s.n_wall,
-        "n_dummy": s.n_dummy,
-        "mps_n0": c.n0_gradient,
-        "mps_n0_laplacian": c.n0_laplacian,
-        "mps_lambda": c.lam,
-        "mps_active_terms": ",".join(stepper.scheme.active_terms),
-        "steps": state.step,
-        "stop_reason": stop_reason,
-        "amg_rebuilds": stepper.pressure.rebuilds,
-        # Over every step of this process (the diagnostics sample only when due):
-        "ppe_solves": stepper.ppe_totals[0],
-        "ppe_iterations_mean": stepper.ppe_totals[1] / max(stepper.ppe_totals[0], 1),
-        "ppe_residual_max": stepper.ppe_totals[2],
-        "diagnostics_sampling": "first step at or after each multiple of diagnostics_interval",
-        "phase_calls": json.dumps(dict(stepper.timer.calls)),
-        # Process (CPU) seconds per phase of this process: on a shared machine the wall
-        # times above mostly measure the other jobs.
-        "phase_cpu_seconds": json.dumps(
-            {k: round(v, 6) for k, v in stepper.timer.cpu_seconds.items()}
-        ),
-    }
-
-
-def _dataset(
-    stepper: Stepper,
-    options: MPSOptions,
-    rec: Recorder,
-    state: State,
-    stop_reason: str,
-    timings: dict[str, float],
-    extra_snapshot: State | None = None,
-) -> xr.Dataset:
-    times = list(rec.snap_times)
-    fields = {k: list(v) for k, v in rec.snaps.items()}
-    if extra_snapshot is not None:
-        f = full_fields(stepper, extra_snapshot)
-        times.append(extra_snapshot.t)
-        for k in fields:
-            fields[k].append(f[k])
-    n = stepper.system.n_total
-    stacked = {k: np.stack(v) if v else np.zeros((0, n)) for k, v in fields.items()}
-    return io.particle_dataset(
-        scene=stepper.system.scene,
-        solver=SOLVER,
-        options=options.to_dict(),
-        times=np.asarray(times),
-        fields=stacked,
-        kind=stepper.system.kind,
-        t_diag=np.asarray(rec.t_diag),
-        diagnostics={k: np.asarray(v, dtype=np.float64) for k, v in rec.diag.items()},
-        timings=timings,
-        extra_attrs=_extra_attrs(stepper, stop_reason, state),
-    )
-
-
 # --------------------------------------------------------------------------- safety
 
 
-def check_state(stepper: Stepper, state: State) -> str | None:
-    """None if the state is sane, else a description naming the first bad particle."""
+def check_state(stepper: Stepper, state: State) -> SimulationBlowup | None:
+    """None if the state is sane, else the stop naming the first bad particle."""
     s = stepper.system
     nf = s.n_fluid
     Lx, Ly = s.scene.Lx, s.scene.Ly
@@ -225,7 +135,15 @@ def check_state(stepper: Stepper, state: State) -> str | None:
     ):
         bad = np.flatnonzero(~np.isfinite(values))
         if bad.size:
-            return f"particle {bad[0]} has a non-finite {name} ({values[bad[0]]})"
+            i = int(bad[0])
+            return _stop(
+                stepper,
+                state,
+                "non_finite",
+                f"particle {i} has a non-finite {name} ({values[i]})",
+                i,
+                {"field": name},
+            )
     for wall, mask in (
         ("left", x < 0.0),
         ("right", x > Lx),
@@ -234,87 +152,203 @@ def check_state(stepper: Stepper, state: State) -> str | None:
     ):
         bad = np.flatnonzero(mask)
         if bad.size:
-            i = bad[0]
-            return (
+            i = int(bad[0])
+            return _stop(
+                stepper,
+                state,
+                "left_box",
                 f"particle {i} left the box: it crossed the {wall} wall "
-                f"(x = {x[i]:.6g}, y = {y[i]:.6g})"
+                f"(x = {x[i]:.6g}, y = {y[i]:.6g})",
+                i,
+                {"wall": wall},
             )
     return None
 
 
-# --------------------------------------------------------------------------- checkpoints
-
-
-def _write_checkpoint(
-    path: Path,
-    stepper: Stepper,
-    options: MPSOptions,
-    rec: Recorder,
-    state: State,
-    next_output: int,
-    next_diag: int,
-) -> None:
-    ds = _dataset(stepper, options, rec, state, "checkpoint", dict(stepper.timer.seconds))
-    for name in CHECKPOINT_FIELDS:
-        value = getattr(state, name)
-        if value is not None:
-            ds[f"state_{name}"] = xr.Variable((f"state_{name}_dim",), value)
-    ds.attrs.update(
-        {
-            "checkpoint": 1,
-            "state_t": state.t,
-            "state_step": state.step,
-            "state_ppe_iterations": state.ppe_iterations,
-            "state_ppe_residual": state.ppe_residual,
-            "state_dt": state.dt,
-            "next_output": next_output,
-            "next_diag": next_diag,
-            "timings_so_far": json.dumps(dict(stepper.timer.seconds)),
-        }
+def collapse_stop(stepper: Stepper, state: State, dt: float, largest_dt: float):
+    """The stop of a collapsed time step, naming the fastest fluid particle."""
+    speed = np.hypot(state.u, state.v)
+    k = int(np.argmax(speed))
+    detail = (
+        f"time step collapsed: stable dt = {dt:.3g} < {DT_COLLAPSE:g} x the run's largest "
+        f"{largest_dt:.3g}; fastest fluid particle {k} at (x = {state.x[k]:.6g}, "
+        f"y = {state.y[k]:.6g}), speed {speed[k]:.3g}, before the step"
     )
-    io.write_run(ds, path)
+    details = {"stable_dt": dt, "largest_dt": largest_dt, "speed": float(speed[k])}
+    return _stop(stepper, state, "dt_collapse", detail, k, details)
 
 
-def _read_checkpoint(path: Path, stepper: Stepper, options: MPSOptions, rec: Recorder):
-    if not path.exists():
-        raise OptionsError(f"--resume: no checkpoint {str(path)!r} to resume from")
-    ds = io.read_run(path)
-    if ds.attrs.get("scene") != stepper.system.scene.to_toml():
-        raise OptionsError(f"--resume: checkpoint {str(path)!r} was written for another scene")
-    saved = io.options_of(ds)
-    mine = options.to_dict()
-    for key in ("max_steps", "checkpoint_every"):
-        saved.pop(key, None)
-        mine.pop(key, None)
-    if json.loads(json.dumps(mine, default=str)) != saved:
-        raise OptionsError(
-            f"--resume: checkpoint {str(path)!r} was written with other options: {saved}"
+def _stop(stepper, state, reason, detail, particle, details) -> SimulationBlowup:
+    return SimulationBlowup(
+        reason=reason,
+        step=state.step,
+        time=state.t,
+        particle=particle,
+        position=(state.x[particle], state.y[particle]),
+        detail=detail,
+        solver="MPS",
+        scene=stepper.system.scene.name,
+        details=details,
+    )
+
+
+# --------------------------------------------------------------------------- the adapter
+
+
+class MPSRun:
+    """The MPS stepper as mps.driver runs it (see the driver's Solver protocol)."""
+
+    title = "MPS"
+    exact_diagnostics = False
+    input_error = OptionsError
+
+    def __init__(self, stepper: Stepper, initial: State | None = None) -> None:
+        self.stepper = stepper
+        self.timer = stepper.timer
+        self.state = initial if initial is not None else stepper.initial_state()
+        self.names = diagnostic_names(stepper)
+        self.label = f"mps {stepper.system.scene.name}"
+        # The largest stable dt of this process's steps (a resumed run starts again).
+        self.largest_dt = 0.0
+
+    @property
+    def t(self) -> float:
+        return self.state.t
+
+    @property
+    def step(self) -> int:
+        return self.state.step
+
+    def advance(self, until: float, *, hard_stop: float, max_steps: int | None) -> None:
+        taken = 0
+        while max_steps is None or taken < max_steps:
+            self._step_towards(hard_stop)
+            taken += 1
+            if self.state.t == hard_stop or self.state.t >= until * (1.0 - TIME_EPS):
+                return
+
+    def _step_towards(self, target: float) -> None:
+        stepper, state = self.stepper, self.state
+        remaining = target - state.t
+        dt = stepper.stable_dt(state)
+        if not math.isfinite(dt):
+            dt = stepper.system.scene.diagnostics_interval
+        self.largest_dt = max(self.largest_dt, dt)
+        if dt < DT_COLLAPSE * self.largest_dt:
+            raise collapse_stop(stepper, state, dt, self.largest_dt)
+        landing = dt >= remaining * (1.0 - 1e-9)
+        if landing:
+            dt = remaining
+        elif dt > 0.5 * remaining:
+            dt = 0.5 * remaining  # two even steps instead of one long and one tiny
+        new = stepper.step(state, dt)
+        if landing:
+            new.t = target
+        problem = check_state(stepper, new)
+        if problem is not None:
+            raise problem
+        self.state = new
+
+    def diagnostics(self) -> dict[str, float]:
+        return self.stepper.diagnostics(self.state, self.names)
+
+    def fields(self) -> dict[str, np.ndarray]:
+        return full_fields(self.stepper, self.state)
+
+    def recorded_options(self) -> dict[str, Any]:
+        return self.stepper.options.to_dict()
+
+    def dataset(
+        self, record: driver.Record, stop_reason: str, timings: Mapping[str, float]
+    ) -> xr.Dataset:
+        stepper = self.stepper
+        names = SNAPSHOT_FIELDS + (("C",) if stepper.scheme.composition else ())
+        return io.particle_dataset(
+            scene=stepper.system.scene,
+            solver=SOLVER,
+            options=stepper.options.to_dict(),
+            times=np.asarray(record.times),
+            fields=record.stacked(names, (stepper.system.n_total,)),
+            kind=stepper.system.kind,
+            t_diag=np.asarray(record.t_diag),
+            diagnostics={
+                k: np.asarray(record.diagnostics.get(k, []), dtype=np.float64) for k in self.names
+            },
+            timings=timings,
+            extra_attrs=self._extra_attrs(stop_reason),
         )
-    a = ds.attrs
-    arrays = {}
-    for name in CHECKPOINT_FIELDS:
-        key = f"state_{name}"
-        arrays[name] = np.asarray(ds[key].values, dtype=np.float64) if key in ds else None
-    state = State(
-        t=float(a["state_t"]),
-        step=int(a["state_step"]),
-        ppe_iterations=int(a["state_ppe_iterations"]),
-        ppe_residual=float(a["state_ppe_residual"]),
-        dt=float(a["state_dt"]),
-        **arrays,
-    )
-    rec.snap_times = [float(t) for t in ds["time"].values]
-    for k in rec.snaps:
-        rec.snaps[k] = [np.asarray(ds[k].values[i]) for i in range(ds.sizes["time"])]
-    rec.t_diag = [float(t) for t in ds["t_diag"].values]
-    for k in rec.names:
-        rec.diag[k] = [float(v) for v in ds[k].values]
-    for phase, seconds in json.loads(a["timings_so_far"]).items():
-        stepper.timer.seconds[phase] += seconds
-    return state, int(a["next_output"]), int(a["next_diag"])
+
+    def _extra_attrs(self, stop_reason: str) -> dict[str, Any]:
+        stepper = self.stepper
+        s = stepper.system
+        a = s.arrangement
+        c = s.constants
+        return {
+            "mps_lattice": a.lattice,
+            "mps_dx": a.dx,
+            "mps_dy": a.dy,
+            "mps_nx": a.nx,
+            "mps_ny": a.ny,
+            "mps_l0": s.l0,
+            "mps_arrangement_source": a.source,
+            "n_fluid": s.n_fluid,
+            "n_wall": s.n_wall,
+            "n_dummy": s.n_dummy,
+            "mps_n0": c.n0_gradient,
+            "mps_n0_laplacian": c.n0_laplacian,
+            "mps_lambda": c.lam,
+            "mps_active_terms": ",".join(stepper.scheme.active_terms),
+            "steps": self.state.step,
+            "stop_reason": stop_reason,
+            "amg_rebuilds": stepper.pressure.rebuilds,
+            # Over every step of this process (the diagnostics sample only when due):
+            "ppe_solves": stepper.ppe_totals[0],
+            "ppe_iterations_mean": stepper.ppe_totals[1] / max(stepper.ppe_totals[0], 1),
+            "ppe_residual_max": stepper.ppe_totals[2],
+            "diagnostics_sampling": "first step at or after each multiple of diagnostics_interval",
+            "phase_calls": json.dumps(dict(stepper.timer.calls)),
+            # Process (CPU) seconds per phase of this process: on a shared machine the wall
+            # times above mostly measure the other jobs.
+            "phase_cpu_seconds": json.dumps(
+                {k: round(v, 6) for k, v in stepper.timer.cpu_seconds.items()}
+            ),
+        }
+
+    # ------------------------------------------------------------------ checkpoints
+    def checkpoint_state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        state = self.state
+        arrays = {
+            name: getattr(state, name)
+            for name in CHECKPOINT_FIELDS
+            if getattr(state, name) is not None
+        }
+        attrs = {
+            "t": state.t,
+            "step": state.step,
+            "ppe_iterations": state.ppe_iterations,
+            "ppe_residual": state.ppe_residual,
+            "dt": state.dt,
+        }
+        # A resumed run starts its preconditioners afresh: so does this one.
+        self.stepper.reset_preconditioners()
+        return arrays, attrs
+
+    def restore(self, arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any]) -> None:
+        values = {
+            name: np.asarray(arrays[name], dtype=np.float64) if name in arrays else None
+            for name in CHECKPOINT_FIELDS
+        }
+        self.state = State(
+            t=float(attrs["t"]),
+            step=int(attrs["step"]),
+            ppe_iterations=int(attrs["ppe_iterations"]),
+            ppe_residual=float(attrs["ppe_residual"]),
+            dt=float(attrs["dt"]),
+            **values,
+        )
 
 
-# --------------------------------------------------------------------------- the loop
+# --------------------------------------------------------------------------- runs
 
 
 def run_mps(
@@ -339,126 +373,14 @@ def simulate(
     resume: bool = False,
     initial: State | None = None,
 ) -> xr.Dataset:
-    scene = stepper.system.scene
+    """Run a prepared stepper from `initial` (default: the scene's initial state)."""
     options = stepper.options
-    out = Path(out) if out is not None else None
-    if (resume or options.checkpoint_every) and out is None:
-        raise OptionsError(
-            "checkpoint_every / resume: need an output path (checkpoints are written beside it)"
-        )
-    wall_start = time.perf_counter()
-    rec = Recorder(diagnostic_names(stepper), stepper.scheme.composition)
-    outputs = sorted(scene.output_times)
-    interval = scene.diagnostics_interval
-    end = scene.end_time
-    if resume:
-        state, next_output, next_diag = _read_checkpoint(
-            checkpoint_path(out), stepper, options, rec
-        )
-    else:
-        state = initial if initial is not None else stepper.initial_state()
-        next_output, next_diag = 0, 0
-        if next_output < len(outputs) and outputs[0] <= TIME_EPS * end:
-            rec.snapshot(stepper, state)
-            next_output = 1
-        rec.sample(stepper, state)
-        next_diag = 1
-    bar = None
-    if progress:
-        from mps.progress import advance_to, run_bar  # tqdm is loaded only for a bar
-
-        bar = run_bar(end, f"mps {scene.name}", initial=state.t)
-    stop_reason = "end_time"
-    largest_dt = 0.0  # of this process's steps (a resumed run starts again: a guard only)
-    try:
-        while state.t < end * (1.0 - TIME_EPS):
-            if options.max_steps is not None and state.step >= options.max_steps:
-                stop_reason = "max_steps"
-                break
-            target = outputs[next_output] if next_output < len(outputs) else end
-            remaining = target - state.t
-            dt = stepper.stable_dt(state)
-            if not math.isfinite(dt):
-                dt = interval
-            largest_dt = max(largest_dt, dt)
-            if dt < DT_COLLAPSE * largest_dt:
-                problem = collapse_problem(stepper, state, dt, largest_dt)
-                raise _blowup(stepper, options, rec, state, state, problem, out, wall_start)
-            landing = dt >= remaining * (1.0 - 1e-9)
-            if landing:
-                dt = remaining
-            elif dt > 0.5 * remaining:
-                dt = 0.5 * remaining  # two even steps instead of one long and one tiny
-            new = stepper.step(state, dt)
-            if landing:
-                new.t = target
-            problem = check_state(stepper, new)
-            if problem is not None:
-                raise _blowup(stepper, options, rec, state, new, problem, out, wall_start)
-            state = new
-            if landing and next_output < len(outputs):
-                with stepper.timer.phase("output"):
-                    rec.snapshot(stepper, state)
-                next_output += 1
-            if state.t >= next_diag * interval * (1.0 - TIME_EPS):
-                rec.sample(stepper, state)
-                next_diag = int(math.floor(state.t / interval * (1.0 + TIME_EPS))) + 1
-            if options.checkpoint_every and state.step % options.checkpoint_every == 0:
-                with stepper.timer.phase("checkpoint"):
-                    _write_checkpoint(
-                        checkpoint_path(out), stepper, options, rec, state, next_output, next_diag
-                    )
-                stepper.reset_preconditioners()
-            if bar is not None:
-                advance_to(bar, state.t)
-    finally:
-        if bar is not None:
-            bar.close()
-    timings = _timings(stepper, wall_start)
-    extra = state if stop_reason == "max_steps" and state.t not in rec.snap_times else None
-    ds = _dataset(stepper, options, rec, state, stop_reason, timings, extra_snapshot=extra)
-    if out is not None:
-        with stepper.timer.phase("output"):
-            io.write_run(ds, out)
-    return ds
-
-
-def collapse_problem(stepper: Stepper, state: State, dt: float, largest_dt: float) -> str:
-    """The blow-up message of a collapsed time step, naming the fastest fluid particle."""
-    speed = np.hypot(state.u, state.v)
-    k = int(np.argmax(speed))
-    return (
-        f"time step collapsed: stable dt = {dt:.3g} < {DT_COLLAPSE:g} x the run's largest "
-        f"{largest_dt:.3g}; fastest fluid particle {k} at (x = {state.x[k]:.6g}, "
-        f"y = {state.y[k]:.6g}), speed {speed[k]:.3g}, before the step"
-    )
-
-
-def _timings(stepper: Stepper, wall_start: float) -> dict[str, float]:
-    timings = dict(stepper.timer.seconds)
-    total = time.perf_counter() - wall_start
-    timings["other"] = max(0.0, total - sum(timings.values()))
-    timings["total"] = total
-    return timings
-
-
-def _blowup(stepper, options, rec, good: State, bad: State, problem: str, out, wall_start):
-    where = f"at step {bad.step}, t = {bad.t:.6g}"
-    if out is not None:
-        path = lastgood_path(out)
-        ds = _dataset(
-            stepper,
-            options,
-            rec,
-            good,
-            "blowup",
-            _timings(stepper, wall_start),
-            extra_snapshot=good if good.t not in rec.snap_times else None,
-        )
-        io.write_run(ds, path)
-        saved = f"last good state (step {good.step}, t = {good.t:.6g}) written to {path}"
-    else:
-        saved = "last good state not written (no output path)"
-    return SimulationBlowup(
-        f"MPS run of {stepper.system.scene.name} stopped: {problem} {where}; {saved}"
+    return driver.run(
+        MPSRun(stepper, initial),
+        stepper.system.scene,
+        out=out,
+        progress=progress,
+        resume=resume,
+        checkpoint_every=options.checkpoint_every,
+        max_steps=options.max_steps,
     )
