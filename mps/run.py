@@ -2,9 +2,8 @@
 
 - dt = min(Courant limit C l0 / max speed, sqrt(C l0 / max buoyancy
   acceleration) from rest, explicit diffusion limits), shortened so every
-  output time is hit exactly (and split in two when the last step before an
-  output would otherwise be tiny). A run with no limit at all (implicit
-  diffusion of a fluid at rest) steps by the diagnostics interval.
+  output time is hit exactly in equal steps (`landing_step`). A run with no limit at
+  all (implicit diffusion of a fluid at rest) steps by the diagnostics interval.
 - Diagnostics are sampled at the first step at or after each diagnostics time
   (mps.driver.event_times: dt is not cut to hit them); t_diag holds the actual time
   of each sample, so samples are at least one interval apart.
@@ -58,6 +57,8 @@ SNAPSHOT_FIELDS = ("x", "y", "u", "v", "p", "T")
 # advancing; legitimate runs here stay within 1e-2 of their largest step: hot_blob's dt
 # falls from the diagnostics interval 1e-5 to ~1e-6 at Ra = 1e6 or Courant 0.05).
 DT_COLLAPSE = 1e-4
+# A stable step within this relative slack of the remaining time lands on the target.
+LANDING_SLACK = 1e-9
 
 
 class SimulationBlowup(RunStopped):
@@ -192,6 +193,28 @@ def _stop(stepper, state, reason, detail, particle, details) -> SimulationBlowup
     )
 
 
+def landing_step(stable: float, remaining: float) -> tuple[float, bool]:
+    """(dt, whether it lands on the target): equal steps, none longer than `stable`, to
+    the next output time (or the end).
+
+    dt = remaining / ceil(remaining / stable), recomputed every step: while the stable
+    step holds, every step to the target has the same length, and no step is shortened to
+    less than half the stable step (remaining / ceil(remaining / stable) > stable / 2 for
+    remaining >= stable). The number-density pressure source corrects a position error
+    that does not scale with dt, so the velocity carries a correction grad q / dt and any
+    change of dt between two steps disturbs it. Full stable steps with the last two split
+    evenly (dt cut by up to half in one step before each output) left the snapshot's vrms
+    at +357 % and +584 % of the diagnostics around it (benard N = 900 from rest, t = 0.03
+    and 0.05); equal steps at -1.6 % and +0.4 % (tests/unit/test_mps_landing.py). A stable
+    step that more than doubles between two steps can still leave a landing step shorter
+    than half of it.
+    """
+    # The slack keeps a remaining time of k stable steps plus rounding at k steps.
+    if stable >= remaining * (1.0 - LANDING_SLACK):
+        return remaining, True
+    return remaining / math.ceil(remaining / stable * (1.0 - LANDING_SLACK)), False
+
+
 # --------------------------------------------------------------------------- the adapter
 
 
@@ -236,11 +259,7 @@ class MPSRun:
         self.largest_dt = max(self.largest_dt, dt)
         if dt < DT_COLLAPSE * self.largest_dt:
             raise collapse_stop(stepper, state, dt, self.largest_dt)
-        landing = dt >= remaining * (1.0 - 1e-9)
-        if landing:
-            dt = remaining
-        elif dt > 0.5 * remaining:
-            dt = 0.5 * remaining  # two even steps instead of one long and one tiny
+        dt, landing = landing_step(dt, remaining)
         new = stepper.step(state, dt)
         if landing:
             new.t = target

@@ -33,10 +33,13 @@ def _hydrostatic(n: int) -> tuple[float, float]:
 def test_hydrostatic_rest():
     """Stable stratification T = y (REFERENCE_VALUES.md 2.2): u = 0, p = Pr Ra y^2/2 + c.
 
-    Measured to t = 0.005 (2026-12-14), lattice: max spurious speed 21.1 (N = 400),
-    16.3 (N = 1600); max pressure error / max p 0.212, 0.084. To t = 0.02 the speeds
-    were 19.7, 17.5, 16.3 for N = 400, 900, 1600 and did not grow after t = 0.005:
-    the number-density source converges slowly here. Bounds 1.3 x measured.
+    Measured to t = 0.005 (2026-12-17, equal steps to each output), lattice: max spurious
+    speed 18.8 (N = 400), 16.1 (N = 1600); max pressure error / max p 0.201, 0.169. At
+    N = 1600 the pressure error after each step is 0.16-0.19 from step 9 on (p = q / dt^2
+    of the number-density source depends on dt: a landing step cut to 0.8 of the stable
+    one had shown 0.084). To t = 0.02 the speeds were 19.7, 17.5, 16.3 for N = 400, 900,
+    1600 (2026-12-14) and did not grow after t = 0.005: the number-density source
+    converges slowly here. Bounds 1.3 x measured.
     """
     speed_coarse, p_coarse = _hydrostatic(400)
     speed_fine, p_fine = _hydrostatic(1600)
@@ -45,8 +48,8 @@ def test_hydrostatic_rest():
     )
     assert speed_fine < speed_coarse
     assert p_fine < p_coarse
-    assert speed_fine < 1.3 * 16.3
-    assert p_fine < 1.3 * 0.084
+    assert speed_fine < 1.3 * 16.1
+    assert p_fine < 1.3 * 0.169
 
 
 def _tangential_speed_near_bottom(bottom: str, method: str) -> float:
