@@ -172,6 +172,7 @@ class PressureSolver:
         self.timer = timer
         self.singular = singular
         self._ml = None
+        self._amg_matrix: sp.csr_matrix | None = None  # the matrix _ml was built on
         self._baseline: int | None = None
         self._last_iterations = 0
         self._history: list[np.ndarray] = []  # the last two solutions, oldest first
@@ -182,7 +183,7 @@ class PressureSolver:
     @property
     def force_rebuild(self) -> bool:
         """Rebuild the hierarchy at the next solve; setting it also forgets the solution
-        history, so the first solve after a checkpoint is the same in a resumed run."""
+        history (the solver then starts as a new one does)."""
         return self._force_rebuild
 
     @force_rebuild.setter
@@ -227,12 +228,7 @@ class PressureSolver:
                         # drop_weak_couplings rebuilds a graph Laplacian (rows sum to zero):
                         # give it back A's diagonal excess, which it writes first in each row.
                         data[indptr[:-1]] += np.asarray(A.sum(axis=1)).ravel()
-                    sparse = sp.csr_matrix((data, cols, indptr), shape=A.shape)
-                    self._ml = seeded_aggregation_solver(sparse, **AMG_OPTIONS)
-                    coarsest = self._ml.levels[-1].A
-                    # pyamg factorises the coarsest level at its first use: do it here so
-                    # the cost is counted as set-up.
-                    self._ml.coarse_solver(coarsest, np.zeros(coarsest.shape[0]))
+                    self._build_hierarchy(sp.csr_matrix((data, cols, indptr), shape=A.shape))
                 self.rebuilds += 1
                 self._baseline = None
                 self.force_rebuild = False
@@ -245,6 +241,54 @@ class PressureSolver:
             shift = 1e-10 * float(A.diagonal().mean()) if self.singular else 0.0
             ilu = spla.spilu((A + shift * sp.identity(n, format="csr")).tocsc(), drop_tol=1e-4)
         return spla.LinearOperator((n, n), matvec=lambda r: self._project(ilu.solve(r)))
+
+    def _build_hierarchy(self, matrix: sp.csr_matrix) -> None:
+        # A copy as given: pyamg sorts the column indices of its input in place, and a
+        # hierarchy built on the sorted matrix differs at rounding level.
+        self._amg_matrix = matrix.copy()
+        self._ml = seeded_aggregation_solver(matrix, **AMG_OPTIONS)
+        coarsest = self._ml.levels[-1].A
+        # pyamg factorises the coarsest level at its first use: do it here so the cost is
+        # counted as set-up.
+        self._ml.coarse_solver(coarsest, np.zeros(coarsest.shape[0]))
+
+    # ------------------------------------------------------------------ checkpoints
+    def carried_state(self) -> tuple[dict[str, np.ndarray], dict[str, int]]:
+        """What the next solve depends on besides its matrix, right-hand side and x0: the
+        last two solutions (the extrapolated start), the matrix the AMG hierarchy was
+        built on (the hierarchy is a function of it, see seeded_aggregation_solver) and
+        the rebuild schedule. `restore_carried_state` of these continues bit for bit."""
+        arrays = {f"history_{k}": q for k, q in enumerate(self._history)}
+        attrs = {
+            "history": len(self._history),
+            "baseline": -1 if self._baseline is None else self._baseline,
+            "last_iterations": self._last_iterations,
+            "rebuilds": self.rebuilds,
+            "force_rebuild": int(self._force_rebuild),
+            "amg": int(self._amg_matrix is not None),
+        }
+        if self._amg_matrix is not None:
+            m = self._amg_matrix
+            arrays.update(amg_indptr=m.indptr, amg_indices=m.indices, amg_data=m.data)
+            attrs["amg_size"] = m.shape[0]
+        return arrays, attrs
+
+    def restore_carried_state(self, arrays, attrs) -> None:
+        """Continue from `carried_state()` (the hierarchy is rebuilt from its matrix)."""
+        self._history = [np.asarray(arrays[f"history_{k}"]) for k in range(int(attrs["history"]))]
+        baseline = int(attrs["baseline"])
+        self._baseline = None if baseline < 0 else baseline
+        self._last_iterations = int(attrs["last_iterations"])
+        self.rebuilds = int(attrs["rebuilds"])
+        self._force_rebuild = bool(int(attrs["force_rebuild"]))
+        self._ml = self._amg_matrix = None
+        if int(attrs["amg"]):
+            n = int(attrs["amg_size"])
+            matrix = sp.csr_matrix(
+                (arrays["amg_data"], arrays["amg_indices"], arrays["amg_indptr"]), shape=(n, n)
+            )
+            with self.timer.phase("ppe_setup"):
+                self._build_hierarchy(matrix)
 
     def solve(self, A: sp.csr_matrix, b: np.ndarray, x0: np.ndarray):
         """(solution, iterations, relative residual); the solution has zero mean when

@@ -11,9 +11,10 @@
   the box stops the run with `SimulationBlowup` (a mps.driver.RunStopped naming
   reason, particle, position, step and time); the driver writes the last good
   state first (``<out>.lastgood.nc``).
-- Checkpoints every K steps (``<out>.checkpoint.nc``); ``resume=True``
-  continues from one to the same result as an uninterrupted run (the AMG
-  hierarchy is rebuilt at the first step after every checkpoint in both).
+- Checkpoints every K steps (``<out>.checkpoint.nc``) change nothing: they hold the
+  state and what the solvers carry from step to step (Stepper.carried_state), and
+  ``resume=True`` continues from one to the same result, bit for bit, as a run without
+  checkpoints.
 """
 
 from __future__ import annotations
@@ -231,8 +232,7 @@ class MPSRun:
         self.state = initial if initial is not None else stepper.initial_state()
         self.names = diagnostic_names(stepper)
         self.label = f"mps {stepper.system.scene.name}"
-        # The largest stable dt of this process's steps (a resumed run starts again).
-        self.largest_dt = 0.0
+        self.largest_dt = 0.0  # of the run's stable steps (kept in a checkpoint)
 
     @property
     def t(self) -> float:
@@ -348,8 +348,10 @@ class MPSRun:
             "ppe_residual": state.ppe_residual,
             "dt": state.dt,
         }
-        # A resumed run starts its preconditioners afresh: so does this one.
-        self.stepper.reset_preconditioners()
+        carried_arrays, carried_attrs = self.stepper.carried_state()
+        arrays.update({f"carried_{k}": v for k, v in carried_arrays.items()})
+        attrs.update({f"carried_{k}": v for k, v in carried_attrs.items()})
+        attrs["largest_dt"] = self.largest_dt
         return arrays, attrs
 
     def restore(self, arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any]) -> None:
@@ -365,6 +367,13 @@ class MPSRun:
             dt=float(attrs["dt"]),
             **values,
         )
+        prefix = "carried_"
+        if f"{prefix}increments" in attrs:  # else a checkpoint without them: start afresh
+            self.stepper.restore_carried_state(
+                {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)},
+                {k[len(prefix) :]: v for k, v in attrs.items() if k.startswith(prefix)},
+            )
+            self.largest_dt = float(attrs["largest_dt"])
 
 
 # --------------------------------------------------------------------------- runs

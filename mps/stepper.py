@@ -72,8 +72,8 @@ SHIFT_MAX_FRACTION = 0.2
 # Start each implicit solve from phi^n + (dt / dt_prev) x the last step's increment of that
 # field (u* - u^n, T^{n+1} - T^n) instead of the right-hand side. Measured on hot_blob
 # (2026-12-14): viscosity 3.54 -> 3.00 BiCGSTAB iterations per solve, diffusion 2 -> 1 at
-# N = 2500 (steps 3-40); viscosity 7.0 -> 6.3 at N = 40,000 (steps 3-10). Forgotten at a
-# checkpoint (reset_preconditioners), so a resumed run starts the same way.
+# N = 2500 (steps 3-40); viscosity 7.0 -> 6.3 at N = 40,000 (steps 3-10). Saved in a
+# checkpoint (carried_state), so a resumed run continues the same way.
 IMPLICIT_EXTRAPOLATE = True
 
 
@@ -486,11 +486,43 @@ class Stepper:
                 )
         return out
 
-    def reset_preconditioners(self) -> None:
-        """Rebuild every reusable preconditioner at the next solve (after a checkpoint), and
-        forget the implicit solves' history (a resumed run starts them the same way)."""
-        self.pressure.force_rebuild = True
-        self._increments = {}
+    def carried_state(self) -> tuple[dict[str, np.ndarray], dict[str, float | int]]:
+        """What the next step depends on besides the State: the pressure solver's history
+        and AMG hierarchy, the implicit solves' last increments (their extrapolated
+        start) and the run's PPE totals. A checkpoint saves it so that a resumed run
+        continues bit for bit (and a checkpoint changes nothing)."""
+        arrays, pressure_attrs = self.pressure.carried_state()
+        arrays = {f"pressure_{k}": v for k, v in arrays.items()}
+        attrs: dict[str, float | int] = {f"pressure_{k}": v for k, v in pressure_attrs.items()}
+        attrs["increments"] = ",".join(self._increments)
+        for name, (step, dt, increment) in self._increments.items():
+            arrays[f"increment_{name}"] = increment
+            attrs[f"increment_{name}_step"] = step
+            attrs[f"increment_{name}_dt"] = dt
+        attrs["ppe_solves"], attrs["ppe_iterations"], attrs["ppe_residual_max"] = self.ppe_totals
+        return arrays, attrs
+
+    def restore_carried_state(self, arrays, attrs) -> None:
+        """Continue from `carried_state()`."""
+        prefix = "pressure_"
+        self.pressure.restore_carried_state(
+            {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)},
+            {k[len(prefix) :]: v for k, v in attrs.items() if k.startswith(prefix)},
+        )
+        names = [n for n in str(attrs["increments"]).split(",") if n]
+        self._increments = {
+            n: (
+                int(attrs[f"increment_{n}_step"]),
+                float(attrs[f"increment_{n}_dt"]),
+                np.asarray(arrays[f"increment_{n}"], dtype=np.float64),
+            )
+            for n in names
+        }
+        self.ppe_totals = [
+            int(attrs["ppe_solves"]),
+            int(attrs["ppe_iterations"]),
+            float(attrs["ppe_residual_max"]),
+        ]
 
     def _implicit_guess(self, name: str, state: State, phi: np.ndarray, dt: float):
         """Start of the implicit solve of field `name`: phi^n + (dt/dt_prev) (the last step's

@@ -105,8 +105,9 @@ def test_amg_iterations(pressure_system):
 
 
 def test_hierarchy_does_not_depend_on_the_global_random_state(pressure_system):
-    """pyamg starts its spectral-radius estimates from np.random.rand; a resumed run must
-    build the same hierarchy as an uninterrupted one, and the caller's stream is left as is."""
+    """pyamg starts its spectral-radius estimates from np.random.rand; a resumed run
+    rebuilds the hierarchy from the checkpoint's matrix and must get the one the
+    uninterrupted run had, and the caller's stream is left as is."""
     A, b = pressure_system
     solutions = []
     for seed in (1, 2):
@@ -152,8 +153,27 @@ def test_extrapolated_guess_and_when_it_is_forgotten(pressure_system):
     solver.solve(A, b0, q0)
     solver.solve(A, b0, solver._history[-1])
     assert len(solver._history) == 2
-    solver.force_rebuild = True  # after a checkpoint: a resumed run has no history either
+    solver.force_rebuild = True  # a forced rebuild starts afresh, as a new solver does
     assert solver._history == []
+
+
+def test_carried_state_continues_bit_for_bit(pressure_system):
+    """A solver restored from another's carried_state (the checkpoint's part) solves the
+    next systems exactly as the original: same start, same hierarchy, same schedule."""
+    A, b0 = pressure_system
+    db = np.random.default_rng(7).standard_normal(b0.size)
+    original = PressureSolver("cg-amg", 1e-8, Timer(), _weak_coupling())
+    q, _, _ = original.solve(A, b0, np.zeros_like(b0))
+    q, _, _ = original.solve(A, b0 + 1e-3 * db, q)
+    arrays, attrs = original.carried_state()
+    restored = PressureSolver("cg-amg", 1e-8, Timer(), _weak_coupling())
+    restored.restore_carried_state({k: v.copy() for k, v in arrays.items()}, dict(attrs))
+    assert restored.rebuilds == original.rebuilds == 1
+    for k in (2, 3):
+        a = original.solve(A, b0 + k * 1e-3 * db, q)
+        b = restored.solve(A, b0 + k * 1e-3 * db, q)
+        assert np.array_equal(a[0], b[0]) and a[1:] == b[1:]
+        q = a[0]
 
 
 def _project(v: np.ndarray) -> np.ndarray:
