@@ -3,7 +3,11 @@
 The stepper reads these flags once and never runs a disabled part (no C
 array without composition, no energy equation when T cannot change, no
 momentum or pressure solve when no body force can drive flow: a fluid that
-starts at rest with no buoyancy stays at rest exactly).
+starts at rest with no buoyancy stays at rest exactly). The Scheme is the one
+source of truth of what a step runs: the stepper branches on its fields (the
+methods: viscosity, diffusion, ppe_source, gradient, laplacian, shifting), never
+on the options, and `active_terms` is derived from the same fields; the options
+supply only the parameters (Courant number, tolerances, coefficients).
 """
 
 from __future__ import annotations
@@ -36,6 +40,11 @@ class Scheme:
         return self.thermal_buoyancy or self.compositional_buoyancy
 
     @property
+    def shifts(self) -> bool:
+        """Whether the step ends with a particle shift (only moving particles shift)."""
+        return self.flow and self.shifting == "fickian"
+
+    @property
     def active_terms(self) -> tuple[str, ...]:
         """Names of the terms the stepper runs, in step order.
 
@@ -54,7 +63,7 @@ class Scheme:
             terms.append(f"pressure:{self.ppe_source}{grad}")
         if self.energy:
             terms.append(f"diffusion:{self.diffusion}{lap}")
-        if self.flow and self.shifting != "none":
+        if self.shifts:
             terms.append(f"shifting:{self.shifting}")
         return tuple(terms)
 

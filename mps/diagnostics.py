@@ -1,0 +1,86 @@
+"""The MPS run's diagnostics of a state (DESIGN section 7), each computed only if named."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from mps.kernels import operators as ops
+
+if TYPE_CHECKING:
+    from mps.stepper import State, Stepper
+
+
+def state_diagnostics(stepper: Stepper, state: State, names: tuple[str, ...]) -> dict[str, float]:
+    s = stepper.system
+    c = s.constants
+    nf = s.n_fluid
+    area = s.particle_area
+    out: dict[str, float] = {}
+    speed2 = state.u * state.u + state.v * state.v
+    if "kinetic_energy" in names:
+        out["kinetic_energy"] = float(0.5 * speed2.sum() * area)
+    if "vrms" in names:
+        out["vrms"] = float(np.sqrt(speed2.mean()))
+    if "max_speed" in names:
+        out["max_speed"] = float(np.sqrt(speed2.max()))
+    if "heat_content" in names:
+        out["heat_content"] = float(state.T.sum() * area)
+    for name in names:
+        if name.startswith("nusselt_"):
+            out[name] = wall_nusselt(stepper, state, name[len("nusselt_") :])
+    if "dt" in names:
+        out["dt"] = float(state.dt)
+    if "ppe_iterations" in names:
+        out["ppe_iterations"] = float(state.ppe_iterations)
+    if "ppe_residual" in names:
+        out["ppe_residual"] = float(state.ppe_residual)
+    wants_density = "density_deviation_max" in names or "density_deviation_rms" in names
+    if wants_density or "divergence_rms" in names:
+        hood = stepper.neighbourhood
+        if hood is None:
+            hood = stepper.find_neighbours(state)
+        dist = ops.pair_distances(state.x, state.y, hood.offsets, hood.indices, nf)
+        if wants_density:
+            n = ops.number_density(hood.offsets, hood.indices, dist, c.re_gradient, nf)
+            dev = (n - c.n0_gradient) / c.n0_gradient
+            out["density_deviation_max"] = float(np.max(np.abs(dev)))
+            out["density_deviation_rms"] = float(np.sqrt(np.mean(dev * dev)))
+        if "divergence_rms" in names:
+            ug, vg = stepper.ghost_velocity(hood, state.u, state.v)
+            div = ops.divergence(
+                np.concatenate([state.u, ug]),
+                np.concatenate([state.v, vg]),
+                state.x,
+                state.y,
+                hood.offsets,
+                hood.indices,
+                dist,
+                c.re_gradient,
+                c.gradient_coef,
+                nf,
+            )
+            out["divergence_rms"] = float(np.sqrt(np.mean(div * div)))
+    return out
+
+
+def wall_nusselt(stepper: Stepper, state: State, wall: str) -> float:
+    """Wall-mean heat flux into the fluid, -dT/dn (inward normal n), positive where heat enters.
+
+    A least-squares fit T - T_w = a d + b d^2 over the fluid particles within 2 l0 of
+    the wall (d = distance to the wall) gives the wall gradient a; first order or
+    better, as particle wall fluxes are (../shared/REFERENCE_VALUES.md section 1).
+    """
+    s = stepper.system
+    scene = s.scene
+    tw = float(scene.wall(wall).temperature)
+    nf = s.n_fluid
+    x, y = state.x[:nf], state.y[:nf]
+    d = {"left": x, "right": scene.Lx - x, "bottom": y, "top": scene.Ly - y}[wall]
+    near = d < 2.0 * s.l0
+    dn = d[near]
+    theta = state.T[near] - tw
+    basis = np.stack([dn, dn * dn], axis=1)
+    coef, *_ = np.linalg.lstsq(basis, theta, rcond=None)
+    return float(-coef[0])
