@@ -47,6 +47,7 @@ from comparisons.store import (
     write_failure_record,
 )
 from mps import progress as progress_bars
+from mps.driver import RunStopped
 from mps.io import write_run
 from mps.scene import Scene
 
@@ -226,6 +227,9 @@ def execute_spec(
         for name in ("step", "time", "reason"):  # e.g. a safety stop's details
             if hasattr(exc, name):
                 extra[name] = getattr(exc, name)
+        extra = {k: v for k, v in extra.items() if _plain(v)}
+        if isinstance(exc, RunStopped):  # errors as data: the stop's fields, as they are
+            extra["stop"] = exc.to_record()
         return write_failure_record(
             path,
             key,
@@ -233,7 +237,7 @@ def execute_spec(
             f"{type(exc).__name__}: {exc}",
             kind="exception",
             wall_time=time.perf_counter() - started,
-            **{k: v for k, v in extra.items() if _plain(v)},
+            **extra,
         )
     failure_path(path).unlink(missing_ok=True)
     return path

@@ -1,21 +1,16 @@
 """Runs that did not finish: their failure records, and how each one ended.
 
-The executor writes a failure record (`<run>.failed.json`) in place of a run file. A run the
-MPS safety checks stopped (`mps.run.SimulationBlowup`) is "stopped by safety checks", with
-the reason, step and time of the stop (`stop_fields`); any other error is "failed".
+The executor writes a failure record (`<run>.failed.json`) in place of a run file. A run a
+solver's safety checks stopped (`mps.driver.RunStopped`, e.g. `mps.run.SimulationBlowup`)
+is "stopped by safety checks", with the fields of the stop the record carries under "stop"
+(`stop_fields`); any other error is "failed".
 """
 
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 from typing import Any
-
-# The text of mps.run.SimulationBlowup: "... stopped: <reason> at step <step>, t = <time>; ..."
-BLOWUP = re.compile(r"stopped: (?P<reason>.*) at step (?P<step>\d+), t = (?P<time>[-+0-9.eEinfa]+)")
-# A reason that names a particle starts with it: "particle 7 has a non-finite u (nan)".
-PARTICLE = re.compile(r"particle (?P<particle>\d+)\b")
 
 
 def failure_record(path: str | Path) -> dict[str, Any]:
@@ -24,21 +19,20 @@ def failure_record(path: str | Path) -> dict[str, Any]:
 
 
 def stop_fields(record: dict[str, Any]) -> dict[str, Any] | None:
-    """Reason, step, time and particle (None when the reason names none) of a run the MPS
-    safety checks stopped, from its failure record; None for a run that failed otherwise.
-
-    Read back from the text of the SimulationBlowup in the record's "error".
-    """
-    error = str(record.get("error", ""))
-    match = BLOWUP.search(error)
-    if not (error.startswith("SimulationBlowup") and match):
+    """Reason (the stop's description), cause (its short name, e.g. "left_box"), step,
+    time, particle and position (None when no particle is to blame) of a run a solver's
+    safety checks stopped, read from the fields in its failure record; None for a run that
+    failed otherwise."""
+    stop = record.get("stop")
+    if not isinstance(stop, dict):
         return None
-    particle = PARTICLE.match(match["reason"])
     return {
-        "reason": match["reason"],
-        "step": int(match["step"]),
-        "time": float(match["time"]),
-        "particle": int(particle["particle"]) if particle else None,
+        "reason": stop.get("detail") or stop.get("reason"),
+        "cause": stop.get("reason"),
+        "step": stop.get("step"),
+        "time": stop.get("time"),
+        "particle": stop.get("particle"),
+        "position": stop.get("position"),
     }
 
 

@@ -286,8 +286,14 @@ def _raises_blowup(scene, options, path):
     from mps.run import SimulationBlowup
 
     raise SimulationBlowup(
-        "MPS run of hot_blob stopped: particle 7 has a non-finite u (nan) at step 12, "
-        "t = 0.000125; last good state not written (no output path)"
+        reason="non_finite",
+        step=12,
+        time=0.000125,
+        particle=7,
+        position=(0.25, 0.5),
+        detail="particle 7 has a non-finite u (nan)",
+        solver="MPS",
+        scene="hot_blob",
     )
 
 
@@ -310,6 +316,9 @@ def test_a_blowup_through_the_executor_is_classified_with_reason_step_and_time(
     assert details["outcome"] == "stopped by safety checks"
     assert details["reason"] == "particle 7 has a non-finite u (nan)"
     assert (details["step"], details["stop_time"]) == (12, 0.000125)
+    # Read from the stop's fields, not its text: the particle and where it was come along.
+    stop = failures.stop_fields(json.loads(path.read_text()))
+    assert (stop["cause"], stop["particle"], stop["position"]) == ("non_finite", 7, [0.25, 0.5])
 
 
 def test_a_real_mps_blowup_leaves_a_clean_last_good_file(tmp_path):

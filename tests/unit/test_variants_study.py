@@ -258,6 +258,14 @@ def test_cost_of_a_run_file_and_of_a_failure_record():
     record = {
         "error": "SimulationBlowup: MPS run of hot_blob stopped: particle 3 left the box: it "
         "crossed the top wall (x = 0.5, y = 1.1) at step 58, t = 0.00342262; last good state",
+        "stop": {
+            "reason": "left_box",
+            "detail": "particle 3 left the box: it crossed the top wall (x = 0.5, y = 1.1)",
+            "step": 58,
+            "time": 0.00342262,
+            "particle": 3,
+            "position": [0.5, 1.1],
+        },
         "wall_time": 2.9,
     }
     failed = variant_rows.failure_of(record)
