@@ -64,7 +64,7 @@ def steadiness(ds: xr.Dataset, window: float = STEADY_WINDOW) -> dict[str, float
 
     Window means, not single samples: MPS's bottom-wall Nusselt number carries particle
     noise of ~10 % from sample to sample even when the flow is steady. Samples on
-    shortened landing steps (`mps.relaxed.regular_samples`) are left out.
+    abruptly shortened steps (`mps.relaxed.regular_samples`) are left out.
     """
     t = ds["t_diag"].values
     regular = regular_samples(ds)

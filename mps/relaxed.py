@@ -30,7 +30,7 @@ from mps.options import OptionsError
 from mps.scene import Scene
 
 PACKAGE_DATA = Path(__file__).resolve().parent / "data"
-# A step shorter than this fraction of the median dt is a landing step (see regular_samples).
+# A step shorter than this fraction of the median dt is an abrupt cut (see regular_samples).
 SHORT_STEP_FRACTION = 0.5
 
 
@@ -66,12 +66,14 @@ def making_command(n: int, Lx: float = 1.0, Ly: float = 1.0) -> str:
 
 
 def regular_samples(ds: xr.Dataset, fraction: float = SHORT_STEP_FRACTION) -> np.ndarray:
-    """Mask of diagnostic samples not taken on a step shortened to land on an output time.
+    """Mask of diagnostic samples not taken on an abruptly shortened step.
 
     MPS's number-density pressure source corrects a position error that does not
-    scale with dt, so the velocity of a step shortened to hit an output time
-    spikes for that one step (measured: kinetic energy 10-1000 x its neighbours).
-    Such samples (dt < fraction x the median dt) are not the flow's state.
+    scale with dt, so the velocity of a step cut short spikes for that one step
+    (measured on steps cut to land on an output time, before the run driver took equal
+    steps to each output: kinetic energy 10-1000 x its neighbours). Run files made now
+    have no landing cut below half the stable step (mps.driver); this mask still drops
+    a sample at dt < fraction x the median dt, which is not the flow's state.
     """
     if "dt" not in ds:
         return np.ones(ds.sizes["t_diag"], dtype=bool)

@@ -34,10 +34,10 @@ BENARD_REFERENCES = ("projection", "fipy", "pypde")  # all support free-slip wal
 
 
 def kinetic_energy_series(ds: xr.Dataset) -> tuple[np.ndarray, np.ndarray]:
-    """(t, kinetic energy) of a run, without MPS samples on shortened landing steps.
+    """(t, kinetic energy) of a run, without MPS samples on abruptly shortened steps.
 
-    See `mps.relaxed.regular_samples`: MPS velocity spikes for the one step that is
-    shortened to land on an output time; that sample is not the flow's state.
+    See `mps.relaxed.regular_samples`: MPS velocity spikes for a step cut short; that
+    sample is not the flow's state.
     """
     t, ke = ds["t_diag"].values, ds["kinetic_energy"].values
     keep = np.isfinite(ke)

@@ -354,7 +354,7 @@ def pressure_system(x, y, offsets, indices, re_laplacian, re_density, coef, n_ro
     n_rows)): the same values as pair_distances, number_density and laplacian_matrix
     called one after the other, with each distance computed and read once.
     power > 0: the pair weight is w(r) / r^power instead of w(r) (the matrix matched to
-    the velocity sources, see mps.stepper.MATCHED_POWER); power 0 is the standard matrix.
+    the velocity sources, see mps.ppe_sources.MATCHED_POWER); power 0 is the standard matrix.
     """
     dist = np.empty(offsets[n_rows], dtype=np.float64)
     density = np.empty(n_rows, dtype=np.float64)
@@ -482,7 +482,7 @@ def pair_ghost_block(coef, offsets, indices, n_rows, first_ghost):
 
 
 # ---------------------------------------------------------------- BiCGSTAB vector updates
-# The implicit solves' BiCGSTAB (mps.stepper.jacobi_bicgstab) in a few fused passes over
+# The implicit solves' BiCGSTAB (mps.diffusion.jacobi_bicgstab) in a few fused passes over
 # its vectors: scipy's loop makes about twenty (temporaries, copies, separate norms and
 # dots). The operator is M x = x - alpha y with y a product the caller makes; the Jacobi
 # preconditioner is inv_diag.
