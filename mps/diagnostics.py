@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mps.kernels import operators as ops
+from mps.wall_flux import wall_nusselt_fit
 
 if TYPE_CHECKING:
     from mps.stepper import State, Stepper
@@ -66,21 +67,9 @@ def state_diagnostics(stepper: Stepper, state: State, names: tuple[str, ...]) ->
 
 
 def wall_nusselt(stepper: Stepper, state: State, wall: str) -> float:
-    """Wall-mean heat flux into the fluid, -dT/dn (inward normal n), positive where heat enters.
-
-    A least-squares fit T - T_w = a d + b d^2 over the fluid particles within 2 l0 of
-    the wall (d = distance to the wall) gives the wall gradient a; first order or
-    better, as particle wall fluxes are (../shared/REFERENCE_VALUES.md section 1).
-    """
+    """Wall-mean heat flux into the fluid, -dT/dn (inward normal n), positive where heat
+    enters: the fit with along-wall modes over the fluid particles near the wall
+    (mps.wall_flux), unbiased by their uneven spacing."""
     s = stepper.system
-    scene = s.scene
-    tw = float(scene.wall(wall).temperature)
     nf = s.n_fluid
-    x, y = state.x[:nf], state.y[:nf]
-    d = {"left": x, "right": scene.Lx - x, "bottom": y, "top": scene.Ly - y}[wall]
-    near = d < 2.0 * s.l0
-    dn = d[near]
-    theta = state.T[near] - tw
-    basis = np.stack([dn, dn * dn], axis=1)
-    coef, *_ = np.linalg.lstsq(basis, theta, rcond=None)
-    return float(-coef[0])
+    return wall_nusselt_fit(state.x[:nf], state.y[:nf], state.T[:nf], s.scene, wall, s.l0)

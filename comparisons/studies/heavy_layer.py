@@ -428,10 +428,9 @@ def _markdown(numbers: dict[str, Any], command: str) -> str:
         "(max - min) / mean over that window; differences relative to the mean of the "
         f"references ({', '.join(BENARD_REFERENCES)}) at {p.grid} x {p.grid}). MPS Nu is "
         "fitted at each snapshot in the window to the particles within 2 l0 of the wall with "
-        "modes along it (`comparisons.metrics.particle_wall_nusselt`); the run's own "
-        "diagnostic fits one profile to the whole wall, which weights each part of the wall "
-        "by the particles near it (last column: biased where shifting leaves them unevenly "
-        "spaced; the grid references' Nu is their one-sided wall gradient):",
+        "modes along it (`mps.wall_flux.wall_nusselt_fit`); the run's own diagnostic is "
+        "the same fit at its diagnostics' samples (last column; the grid references' Nu is "
+        "their one-sided wall gradient):",
         "",
         "| solver | Nu bottom | Nu top | vrms | spread Nu / vrms | Nu bottom diff | "
         "vrms diff | wall s | MPS one-fit Nu bottom |",

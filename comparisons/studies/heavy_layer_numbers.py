@@ -19,6 +19,7 @@ from scipy.signal import find_peaks
 from comparisons import metrics
 from mps.io import KIND_FLUID, scene_of
 from mps.relaxed import regular_samples
+from mps.wall_flux import wall_nusselt_fit
 
 # The heavy layer's initial top (the scene's region y < 0.1).
 HEAVY_HEIGHT = 0.1
@@ -93,11 +94,10 @@ def steady_values(ds: xr.Dataset, window: float = STEADY_WINDOW) -> dict[str, fl
 
     Grid runs: every quantity from the diagnostics series. Particle runs: vrms and kinetic
     energy from the diagnostics (at regular steps, see mps.relaxed.regular_samples); Nu
-    from the snapshots in the window by metrics.particle_wall_nusselt, whose along-wall
-    modes keep the particles' uneven spacing out of the wall mean. The run's own one-fit
-    diagnostic is kept as nusselt_<wall>_diagnostic: on the shifted corrected+fickian
-    arrangement it read 5.15 where the snapshot fit reads 4.86 (benard N = 2,500, t = 0.5,
-    2026-12-15).
+    from the snapshots in the window by mps.wall_flux.wall_nusselt_fit, whose along-wall
+    modes keep the particles' uneven spacing out of the wall mean. The run's own
+    diagnostic, the same fit at the diagnostics' samples, is kept beside it as
+    nusselt_<wall>_diagnostic.
     """
     t = ds["t_diag"].values
     last = t >= t[-1] - window * (1.0 - 1e-9)
@@ -123,10 +123,7 @@ def steady_values(ds: xr.Dataset, window: float = STEADY_WINDOW) -> dict[str, fl
                 continue
             series[f"{name}_diagnostic"] = series[name]
             series[name] = np.array(
-                [
-                    metrics.particle_wall_nusselt(x[k], y[k], T[k], scene, wall, l0)
-                    for k in range(snapshots.size)
-                ]
+                [wall_nusselt_fit(x[k], y[k], T[k], scene, wall, l0) for k in range(snapshots.size)]
             )
     out: dict[str, float] = {}
     for name in ("nusselt_bottom", "nusselt_top", "vrms", "kinetic_energy"):

@@ -259,33 +259,33 @@ def _uneven_particles(rng, n_side=50):
     return x, y, l0
 
 
-def test_particle_wall_nusselt_recovers_the_wall_mean_on_uneven_particles(rng):
-    from comparisons.metrics import particle_wall_nusselt
+def test_wall_nusselt_fit_recovers_the_wall_mean_on_uneven_particles(rng):
+    from mps.wall_flux import wall_nusselt_fit
 
     x, y, l0 = _uneven_particles(rng)
     T = _near_wall_field(x, y)
     # exact: the field lies in the fit's space once it has the modes k = 0, 1, 2
-    assert particle_wall_nusselt(x, y, T, BENARD, "bottom", l0) == pytest.approx(4.5, abs=1e-10)
+    assert wall_nusselt_fit(x, y, T, BENARD, "bottom", l0) == pytest.approx(4.5, abs=1e-10)
     # one fit over the wall weights each part of it by its particles: biased by 5 %
-    one_fit = particle_wall_nusselt(x, y, T, BENARD, "bottom", l0, modes=0)
+    one_fit = wall_nusselt_fit(x, y, T, BENARD, "bottom", l0, modes=0)
     assert abs(one_fit - 4.5) > 0.1  # measured 4.729 (the rng fixture's seed)
 
 
-def test_particle_wall_nusselt_other_walls_and_signs(rng):
-    from comparisons.metrics import particle_wall_nusselt
+def test_wall_nusselt_fit_other_walls_and_signs(rng):
+    from mps.wall_flux import wall_nusselt_fit
 
     x, y, l0 = _uneven_particles(rng)
     # conduction T = 1 - y: heat enters at the bottom (+1) and leaves at the top (-1)
     T = 1.0 - y
-    assert particle_wall_nusselt(x, y, T, BENARD, "bottom", l0) == pytest.approx(1.0, abs=1e-10)
-    assert particle_wall_nusselt(x, y, T, BENARD, "top", l0) == pytest.approx(-1.0, abs=1e-10)
+    assert wall_nusselt_fit(x, y, T, BENARD, "bottom", l0) == pytest.approx(1.0, abs=1e-10)
+    assert wall_nusselt_fit(x, y, T, BENARD, "top", l0) == pytest.approx(-1.0, abs=1e-10)
 
 
-def test_particle_wall_nusselt_bad_input(rng):
-    from comparisons.metrics import MetricError, particle_wall_nusselt
+def test_wall_nusselt_fit_bad_input(rng):
+    from mps.wall_flux import WallFitError, wall_nusselt_fit
 
     x, y, l0 = _uneven_particles(rng)
-    with pytest.raises(MetricError, match=r"wall = 'left': not a fixed-temperature wall; allowed"):
-        particle_wall_nusselt(x, y, 1.0 - y, BENARD, "left", l0)
-    with pytest.raises(MetricError, match="particles within 2 l0 of the bottom wall for"):
-        particle_wall_nusselt(x, y, 1.0 - y, BENARD, "bottom", l0, modes=60)
+    with pytest.raises(WallFitError, match=r"wall = 'left': not a fixed-temperature wall; allowed"):
+        wall_nusselt_fit(x, y, 1.0 - y, BENARD, "left", l0)
+    with pytest.raises(WallFitError, match="particles within 2 l0 of the bottom wall for"):
+        wall_nusselt_fit(x, y, 1.0 - y, BENARD, "bottom", l0, modes=60)

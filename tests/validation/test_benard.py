@@ -42,7 +42,7 @@ def test_heavy_particles_conserved_and_C_only_0_or_1():
 # --------------------------------------------------------------------------- steady state (slow)
 
 STEADY_END = 0.5  # comparisons.relaxation.RELAXED_END_TIME: FiPy/py-pde settle by t ~ 0.4
-# MPS Nu comes from snapshots (comparisons.metrics.particle_wall_nusselt, via steady_values):
+# MPS Nu comes from snapshots (mps.wall_flux.wall_nusselt_fit, via steady_values):
 # one every SNAPSHOT_STEP over the last STEADY_WINDOW, 11 in all.
 SNAPSHOT_STEP = 0.01
 REFERENCE_GRID = 64
