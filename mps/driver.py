@@ -14,14 +14,17 @@ and fields; `run` owns everything else:
   time and (for particles) the particle and its position; `run` writes the last good
   state, fills it in, and re-raises.
 
-How a solver plugs in (MPS: mps.run.MPSRun; the grid solvers later):
+How a solver plugs in (MPS: mps.run.MPSRun; the grids: reference.projection.run
+ProjectionRun, reference.fipy_solver.run FipyRun, reference.pypde_solver.run PypdeRun):
 
-    class GridRun:
+    class ProjectionRun:
         label = "projection hot_blob 64x64"  # the progress bar's name
         title = "projection"                 # RunStopped messages: "<title> run of ..."
         exact_diagnostics = True             # diagnostics times are stops, hit exactly
-        input_error = ProjectionOptionError  # raised for bad run control (resume, out)
-        timer = Timer()                      # phases become the run's wall_time_* attrs
+        input_error = ProjectionOptionError  # raised for run control it does not support
+        run_control = ()                     # of RUN_CONTROL (default: all of them)
+        last_good_fields = False             # after RunStopped, fields() is not its state
+        timer = Timer()                      # phases (output, checkpoint) of the run
         t, step                              # simulated time and steps taken
         def advance(self, until, *, hard_stop, max_steps): ...
             # ProjectionSolver.advance_to(hard_stop): equal steps that land on it
@@ -29,6 +32,9 @@ How a solver plugs in (MPS: mps.run.MPSRun; the grid solvers later):
         def fields(self): return {"u": ..., "v": ..., "p": ..., "T": ...}
         def dataset(self, record, stop_reason, timings): return io.grid_dataset(...)
         def recorded_options(self): return dict(self.options)
+
+and, with checkpoints in its run_control (MPS):
+
         def checkpoint_state(self): return {"U": ...}, {"t": ..., "step": ...}
         def restore(self, arrays, attrs): ...
 
@@ -38,19 +44,21 @@ no limit). It never steps past `hard_stop` and lands on it exactly (t set to it)
 `until <= hard_stop`: with exact diagnostics the driver passes until == hard_stop (the
 next output, diagnostics time or end); with MPS's sampling `until` is the next
 diagnostics time, which MPS may step past, and `hard_stop` the next output or the end.
-On `RunStopped` the solver's state must still be the last good one.
+On `RunStopped` the solver's t and step must be those of its last good state, and so
+must fields() unless `last_good_fields` is False: the grids step their state in place
+(a copy at every event would cost 12-17 % of a projection step at 32-200 cells), so after
+a stop they report the time and step of their last event, whose diagnostics and any
+snapshot the record holds, and the driver adds no snapshot of the state it stopped in.
 
-The three event-time functions of the grid solvers (reference.projection,
-reference.fipy_solver, reference.pypde_solver `_event_times`) each become
-`event_times(scene)`: projection uses `.outputs`, `.diagnostics` and `.stops(True)`;
-FiPy `.diagnostics` and `.stops(True)` (and `.outputs` for its snapshots); py-pde
-`.diagnostics` and `.outputs`, its interrupts `.stops(True)`. For every built-in scene
-and every scene the studies make, these are the arrays the old functions return, with
-one exception: in the arrangement study's hot_blob (outputs every 0.0005, diagnostics
-every 1e-5) the multiple 450 x 1e-5 = 0.0045000000000000005 lies one rounding unit
-above the output 0.0045; projection already recorded that sample at t_diag = 0.0045,
-FiPy stopped at 0.0045 but wrote 0.0045000000000000005 as its t_diag, and py-pde kept
-both as separate interrupts. Here it is 0.0045 for all (no computed value changes).
+`event_times(scene)` is the one definition of the event times for every solver: the
+grids stop at `.stops(True)` and sample at `.diagnostics`; MPS lands on `.stops(False)`.
+Each grid solver had its own definition before; for every built-in scene and every
+scene the studies make they gave the same times, with one exception: in the
+arrangement study's hot_blob (outputs every 0.0005, diagnostics every 1e-5) the
+multiple 450 x 1e-5 = 0.0045000000000000005 lies one rounding unit above the output
+0.0045; projection already recorded that sample at t_diag = 0.0045, FiPy stopped at
+0.0045 but wrote 0.0045000000000000005 as its t_diag, and py-pde kept both as separate
+interrupts. Here it is 0.0045 for all (no computed value changes).
 """
 
 from __future__ import annotations
@@ -89,9 +97,13 @@ STOP_CAUSES = {
     "non_finite": "a state value is not finite",
     "left_box": "a fluid particle is outside the box",
     "dt_collapse": "the stable time step collapsed (a runaway flow with finite values)",
+    "unstable": "a step's Courant number exceeded the solver's stability bound",
 }
 # Options that control a run, not its numbers: a resumed run may change them.
 RUN_CONTROL_OPTIONS = ("max_steps", "checkpoint_every")
+# The arguments of `run` that control a run; a solver's `run_control` lists those it
+# supports (a solver without the attribute supports all of them).
+RUN_CONTROL = ("max_steps", "checkpoint_every", "resume")
 
 
 # --------------------------------------------------------------------------- event times
@@ -246,6 +258,14 @@ class RunStopped(RuntimeError):
         return (_rebuild_stopped, (type(self), self._message, dict(self.__dict__)))
 
 
+class NumericalBlowup(RunStopped, FloatingPointError):
+    """A RunStopped whose cause is the run's numbers (reason "non_finite" or "unstable").
+
+    Also a FloatingPointError: what the grid solvers raised for these stops before they
+    ran on this driver, so callers catching that still catch it.
+    """
+
+
 def _rebuild_stopped(cls, message, fields):
     exc = cls.__new__(cls)
     RuntimeError.__init__(exc, message)
@@ -262,6 +282,7 @@ class Solver(Protocol):
     exact_diagnostics: bool
     input_error: type[Exception]
     timer: Timer
+    # Optional attributes: run_control (default RUN_CONTROL), last_good_fields (default True).
 
     @property
     def t(self) -> float: ...
@@ -281,6 +302,7 @@ class Solver(Protocol):
 
     def recorded_options(self) -> dict[str, Any]: ...
 
+    # Only for a solver with checkpoint_every and resume in its run_control:
     def checkpoint_state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]: ...
 
     def restore(self, arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any]) -> None: ...
@@ -385,6 +407,12 @@ def run(
     ``<out>.lastgood.nc`` (stop_reason "blowup") before the exception is re-raised.
     """
     out = Path(out) if out is not None else None
+    _check_run_control(
+        solver,
+        max_steps=max_steps is not None,
+        checkpoint_every=bool(checkpoint_every),
+        resume=bool(resume),
+    )
     if (resume or checkpoint_every) and out is None:
         raise solver.input_error(
             "checkpoint_every / resume: need an output path (checkpoints are written beside it)"
@@ -454,6 +482,17 @@ def run(
     return ds
 
 
+def _check_run_control(solver: Solver, **asked: bool) -> None:
+    supported = getattr(solver, "run_control", RUN_CONTROL)
+    refused = [name for name, wanted in asked.items() if wanted and name not in supported]
+    if refused:
+        raise solver.input_error(
+            f"{', '.join(refused)}: the {solver.title} run does not support "
+            f"{'it' if len(refused) == 1 else 'them'} (it supports: "
+            f"{', '.join(supported) or 'none of ' + ', '.join(RUN_CONTROL)})"
+        )
+
+
 def _timings(timer: Timer, wall_start: float) -> dict[str, float]:
     timings = dict(timer.seconds)
     total = time.perf_counter() - wall_start
@@ -470,7 +509,7 @@ def _keep_last_good(
     if out is not None:
         path = lastgood_path(out)
         final = record
-        if solver.t not in record.times:
+        if solver.t not in record.times and getattr(solver, "last_good_fields", True):
             final = record.with_snapshot(solver.t, solver.fields())
         ds = solver.dataset(final, "blowup", _timings(solver.timer, wall_start))
         ds.attrs["stop"] = json.dumps(exc.to_record())

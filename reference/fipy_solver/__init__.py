@@ -43,11 +43,11 @@ boundary vectors (`operators`, FiPy imported through `fipy_import`). The rest is
 this project's: the Crank-Nicolson matrices and their splu factorisations
 (`operators`), the advection, limiter, gradient and divergence stencils
 (`stencils`), the step with its projection (`solver`), the options (`options`),
-and the time plan and the run (`run`).
+and the step ladder and the run on the run driver mps.driver (`run`).
 """
 
 from reference.fipy_solver.fipy_import import import_fipy
 from reference.fipy_solver.options import FipyOptionError, resolve_options
-from reference.fipy_solver.run import run_fipy
+from reference.fipy_solver.run import FipyRun, run_fipy
 
-__all__ = ["FipyOptionError", "import_fipy", "resolve_options", "run_fipy"]
+__all__ = ["FipyOptionError", "FipyRun", "import_fipy", "resolve_options", "run_fipy"]

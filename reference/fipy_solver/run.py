@@ -1,7 +1,9 @@
-"""run_fipy: a scene run with the FiPy reference, and its time plan.
+"""run_fipy: a scene run with the FiPy reference on the run driver (mps.driver).
 
-The diagnostics and stopping times, the step-count rule between them, the loop that
-steps and records the fields and diagnostics, and the grid run dataset.
+`FipyRun` is the solver as the driver runs it: the driver owns the event times, the
+record, the progress bar and the stop; the adapter crosses each event interval in equal
+steps whose count comes from the step ladder (`_choose_steps`), samples the state at
+the event, and builds the grid run dataset (mps.io.grid_dataset).
 """
 
 from __future__ import annotations
@@ -13,12 +15,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from reference.fipy_solver.options import SOLVER_NAME, resolve_options
+from mps.timing import Timer
+from reference.fipy_solver.options import SOLVER_NAME, FipyOptionError, resolve_options
 from reference.fipy_solver.solver import FipyBoussinesq
-from reference.grid import grid_diagnostics, grid_problem, require
+from reference.grid import GridProblem, grid_diagnostics, grid_problem, require
 
 if TYPE_CHECKING:
     import xarray as xr
+
+    from mps.driver import Record
 
 SCHEME_DESCRIPTION = (
     "collocated FV on fipy.Grid2D; Crank-Nicolson diffusion + AB2 central advection; "
@@ -29,22 +34,6 @@ SCHEME_DESCRIPTION = (
 SPREAD_BAND = (0.05, 0.95)
 # A step whose Courant number exceeds this has blown up (the step rule aims at cfl <= 1).
 UNSTABLE_COURANT = 2.0
-
-
-def _event_times(scene) -> tuple[np.ndarray, np.ndarray]:
-    """Diagnostics times (every diagnostics_interval, plus the end) and all stopping times."""
-    end, interval = scene.end_time, scene.diagnostics_interval
-    count = int(math.floor(end / interval + 1e-9))
-    t_diag = interval * np.arange(count + 1)
-    if end - t_diag[-1] > 1e-9 * interval:
-        t_diag = np.append(t_diag, end)
-    else:
-        t_diag[-1] = end
-    outputs = np.asarray(scene.output_times, dtype=np.float64)
-    events = np.union1d(t_diag, outputs)
-    # Merge times closer than round-off so no step is vanishingly short.
-    keep = np.concatenate([[True], np.diff(events) > 1e-9 * interval])
-    return t_diag, events[keep]
 
 
 def _step_ladder(needed: int) -> int:
@@ -89,35 +78,93 @@ def _choose_steps(
     return relaxed if relaxed < current else current
 
 
-def run_fipy(
-    scene,
-    grid,
-    *,
-    progress: bool = True,
-    options: Mapping[str, Any] | None = None,
-) -> xr.Dataset:
-    """Run `scene` with the FiPy finite-volume reference on `grid` (see `grid_problem`)."""
-    from mps.io import grid_dataset  # xarray is loaded only when a run is made
-    from mps.progress import advance_to, run_bar
+class FipyRun:
+    """The FiPy reference as mps.driver runs it (see the driver's Solver protocol).
 
-    opts = resolve_options(options)
-    require(scene, SOLVER_NAME)  # every wall type and composition are supported
-    problem = grid_problem(scene, grid)
-    build_start = time.perf_counter()
-    solver = FipyBoussinesq(problem, opts)
-    build_seconds = time.perf_counter() - build_start
+    mps.driver and mps.io (and with them xarray) are imported only when a run is made.
+    """
 
-    solve_start = time.perf_counter()
-    t_diag, events = _event_times(scene)
-    output_times = np.asarray(scene.output_times, dtype=np.float64)
-    names = ["u", "v", "p", "T"] + (["C"] if solver.with_composition else [])
-    snapshots: dict[str, list[np.ndarray]] = {name: [] for name in names}
-    diag_rows: list[dict[str, float]] = []
-    dt_used: list[float] = []
-    spacing = 1e-9 * scene.diagnostics_interval
+    title = SOLVER_NAME
+    exact_diagnostics = True
+    input_error = FipyOptionError
+    run_control = ()  # it steps from event to event: no step budget, no checkpoints
+    last_good_fields = False
 
-    def record(t: float, last_dt: float) -> None:
-        if np.any(np.abs(t_diag - t) <= spacing):
+    def __init__(self, problem: GridProblem, opts: dict[str, Any]) -> None:
+        start = time.perf_counter()
+        self.solver = FipyBoussinesq(problem, opts)
+        self.build_seconds = time.perf_counter() - start
+        self.problem = problem
+        self.opts = opts
+        self.timer = Timer()
+        self.label = f"fipy {problem.scene.name} {problem.nx}x{problem.ny}"
+        self.names = ("u", "v", "p", "T") + (("C",) if self.solver.with_composition else ())
+        self._t = 0.0
+        self._steps = 0
+        self.max_courant = 0.0
+        self._dt = math.nan  # of the last event interval
+        # The step ladder's memory: the last count and how fast the flow sped up.
+        self._steps_per_interval: int | None = None
+        self._rate_before = self.solver.advective_rate()
+        self._growth = self.solver.initial_rate_growth()
+        self._previous_interval = math.inf
+        self._stopped_at: tuple[float, int] | None = None  # the last event before a stop
+
+    @property
+    def t(self) -> float:
+        return self._t if self._stopped_at is None else self._stopped_at[0]
+
+    @property
+    def step(self) -> int:
+        return self._steps if self._stopped_at is None else self._stopped_at[1]
+
+    def advance(self, until: float, *, hard_stop: float, max_steps: int | None) -> None:
+        """Cross the interval to hard_stop in the ladder's count of equal steps (max_steps
+        is None: the driver refuses it, run_control being empty)."""
+        solver = self.solver
+        interval = float(hard_stop - self._t)
+        # Limited composition fluxes of nearly pure cells underflow harmlessly to zero.
+        with np.errstate(under="ignore"):
+            rate = solver.advective_rate()
+            if self._t > 0.0:
+                self._growth = max(0.0, (rate - self._rate_before) / self._previous_interval)
+            steps = _choose_steps(interval, rate, self._growth, self.opts, self._steps_per_interval)
+            self._steps_per_interval = steps
+            self._rate_before, self._previous_interval = rate, interval
+            dt = interval / steps
+            for k in range(steps):
+                solver.step(dt)
+                rate = solver.advective_rate()
+                self.max_courant = max(self.max_courant, rate * dt)
+                if not np.isfinite(rate) or rate * dt > UNSTABLE_COURANT:
+                    raise self._stop(rate * dt, self._steps + k + 1, self._t + (k + 1) * dt)
+        self._steps += steps
+        self._t = float(hard_stop)
+        self._dt = dt
+
+    def _stop(self, courant: float, step: int, t: float) -> Exception:
+        """The stop of a step that ran away; the last good state is the event before it."""
+        from mps.driver import NumericalBlowup
+
+        self._stopped_at = (self._t, self._steps)
+        if math.isfinite(courant):
+            reason = "unstable"
+            detail = f"unstable: Courant number {courant:.3g} > {UNSTABLE_COURANT:g}"
+        else:
+            reason, detail = "non_finite", "non-finite velocity"
+        return NumericalBlowup(
+            reason=reason,
+            step=step,
+            time=t,
+            detail=f"{detail} (cfl option {self.opts['cfl']}; try less)",
+            solver=SOLVER_NAME,
+            scene=self.problem.scene.name,
+            details={"courant": courant},
+        )
+
+    def diagnostics(self) -> dict[str, float]:
+        solver, problem = self.solver, self.problem
+        with np.errstate(under="ignore"):
             row = grid_diagnostics(problem, solver.u, solver.v, solver.T)
             if solver.with_composition:
                 C = solver.C
@@ -126,87 +173,81 @@ def run_fipy(
                     problem.dx * problem.dy
                 )
                 row["composition_max"] = float(np.max(C))
-            diag_rows.append(row)
-            dt_used.append(last_dt)
-        if np.any(np.abs(output_times - t) <= spacing):
-            state = {"u": solver.u, "v": solver.v, "p": solver.p - solver.p.mean(), "T": solver.T}
-            if solver.with_composition:
-                state["C"] = solver.C
-            for name in names:
-                snapshots[name].append(np.array(state[name], dtype=np.float64))
+        row["dt"] = self._dt
+        return row
 
-    t = 0.0
-    steps_per_interval: int | None = None
-    steps_total = 0
-    max_courant = 0.0
-    record(0.0, math.nan)
-    bar = run_bar(scene.end_time, f"fipy {scene.name} {problem.nx}x{problem.ny}", enabled=progress)
-    # Limited composition fluxes of nearly pure cells underflow harmlessly to zero.
-    with np.errstate(under="ignore"), bar:
-        rate_before = solver.advective_rate()
-        growth = solver.initial_rate_growth()
-        previous_interval = math.inf
-        for target in events[1:]:
-            interval = float(target - t)
-            rate = solver.advective_rate()
-            if t > 0.0:
-                growth = max(0.0, (rate - rate_before) / previous_interval)
-            steps_per_interval = _choose_steps(interval, rate, growth, opts, steps_per_interval)
-            rate_before, previous_interval = rate, interval
-            dt = interval / steps_per_interval
-            for k in range(steps_per_interval):
-                solver.step(dt)
-                rate = solver.advective_rate()
-                max_courant = max(max_courant, rate * dt)
-                if not np.isfinite(rate) or rate * dt > UNSTABLE_COURANT:
-                    raise FloatingPointError(
-                        f"fipy run of {scene.name} unstable at t = {t + (k + 1) * dt:.6g}: "
-                        f"Courant number {rate * dt:.3g} (cfl option {opts['cfl']}; try less)"
-                    )
-            steps_total += steps_per_interval
-            t = float(target)
-            advance_to(bar, t)
-            record(t, dt)
-    if len(dt_used) > 1:
-        dt_used[0] = dt_used[1]  # t = 0 gets the first step's dt, not NaN
-    # Factorisations (once per distinct dt, mostly at the first step) count as building.
-    factor_seconds = solver.factorisation_seconds()
-    build_seconds += factor_seconds - solver.pressure_seconds
-    solve_seconds = time.perf_counter() - solve_start - (factor_seconds - solver.pressure_seconds)
+    def fields(self) -> dict[str, np.ndarray]:
+        solver = self.solver
+        state = {"u": solver.u, "v": solver.v, "p": solver.p - solver.p.mean(), "T": solver.T}
+        if solver.with_composition:
+            state["C"] = solver.C
+        return {name: np.array(state[name], dtype=np.float64) for name in self.names}
 
-    diagnostics = {key: np.array([row[key] for row in diag_rows]) for key in diag_rows[0]}
-    diagnostics["dt"] = np.array(dt_used)
-    fields = {name: np.stack(snapshots[name]) for name in names}
-    recorded_options = dict(opts)
-    recorded_options.update(
-        {
-            "nx": problem.nx,
-            "ny": problem.ny,
-            "scheme": SCHEME_DESCRIPTION,
-            "dt_rule": (
-                "dt = event interval / k, k from 1, 2, 3, 4, 6, 8, 12, ..., the smallest with "
-                "(rate + growth dt) dt <= cfl, rate = max(|u|/dx + |v|/dy), growth its rate of "
-                "change over the last interval (from rest: Pr Ra range(T - B C) (1/dx + 1/dy))"
-            ),
-            "pressure_time": "p is the incremental-projection pressure at t - dt/2, mean zero",
+    def recorded_options(self) -> dict[str, Any]:
+        return dict(self.opts)
+
+    def dataset(self, record: Record, stop_reason: str, timings: Mapping[str, float]) -> xr.Dataset:
+        from mps.io import grid_dataset
+
+        problem, solver = self.problem, self.solver
+        diagnostics = {
+            name: np.asarray(values, dtype=np.float64)
+            for name, values in record.diagnostics.items()
         }
-    )
-    return grid_dataset(
-        scene=scene,
-        solver=SOLVER_NAME,
-        options=recorded_options,
-        times=output_times,
-        x=problem.x,
-        y=problem.y,
-        fields=fields,
-        t_diag=t_diag,
-        diagnostics=diagnostics,
-        timings={"build": build_seconds, "solve": solve_seconds},
-        extra_attrs={
-            "steps": steps_total,
-            "factorisations": solver.factorisations(),
-            "factorisation_seconds": factor_seconds,
-            "max_courant": max_courant,
-            "final_divergence_max": solver.divergence_max() if solver.with_flow else 0.0,
-        },
-    )
+        dt = diagnostics.get("dt")
+        if dt is not None and dt.size > 1:
+            dt[0] = dt[1]  # t = 0 gets the first step's dt, not NaN
+        # Factorisations (once per distinct dt, mostly at the first step) count as building.
+        factor_seconds = solver.factorisation_seconds()
+        moved = factor_seconds - solver.pressure_seconds
+        recorded_options = dict(self.opts)
+        recorded_options.update(
+            {
+                "nx": problem.nx,
+                "ny": problem.ny,
+                "scheme": SCHEME_DESCRIPTION,
+                "dt_rule": (
+                    "dt = event interval / k, k from 1, 2, 3, 4, 6, 8, 12, ..., the smallest "
+                    "with (rate + growth dt) dt <= cfl, rate = max(|u|/dx + |v|/dy), growth "
+                    "its rate of change over the last interval (from rest: Pr Ra range(T - B C) "
+                    "(1/dx + 1/dy))"
+                ),
+                "pressure_time": "p is the incremental-projection pressure at t - dt/2, mean zero",
+            }
+        )
+        return grid_dataset(
+            scene=problem.scene,
+            solver=SOLVER_NAME,
+            options=recorded_options,
+            times=np.asarray(record.times, dtype=np.float64),
+            x=problem.x,
+            y=problem.y,
+            fields=record.stacked(self.names, (problem.ny, problem.nx)),
+            t_diag=np.asarray(record.t_diag, dtype=np.float64),
+            diagnostics=diagnostics,
+            timings={"build": self.build_seconds + moved, "solve": timings["total"] - moved},
+            extra_attrs={
+                "steps": self.step,
+                "stop_reason": stop_reason,
+                "factorisations": solver.factorisations(),
+                "factorisation_seconds": factor_seconds,
+                "max_courant": self.max_courant,
+                "final_divergence_max": solver.divergence_max() if solver.with_flow else 0.0,
+            },
+        )
+
+
+def run_fipy(
+    scene,
+    grid,
+    *,
+    progress: bool = True,
+    options: Mapping[str, Any] | None = None,
+) -> xr.Dataset:
+    """Run `scene` with the FiPy finite-volume reference on `grid` (see `grid_problem`)."""
+    from mps import driver  # xarray is loaded only when a run is made
+
+    opts = resolve_options(options)
+    require(scene, SOLVER_NAME)  # every wall type and composition are supported
+    problem = grid_problem(scene, grid)
+    return driver.run(FipyRun(problem, opts), scene, progress=progress)

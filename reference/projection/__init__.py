@@ -52,16 +52,18 @@ refused (reference.grid.UnsupportedScene).
 Modules: `options` (the options and their check), `separable` (the DST/DCT and
 tridiagonal solves of the implicit operators), `mac_kernels` (the Numba passes over
 the padded MAC grid), `solver` (ProjectionSolver: state, step, step size,
-diagnostics), `run` (run_projection: the time plan and the run dataset).
+diagnostics), `run` (ProjectionRun, the solver on the run driver mps.driver, with the
+run dataset; run_projection).
 """
 
 from reference.projection.options import SOLVER_NAME, ProjectionOptionError, check_options
-from reference.projection.run import run_projection
+from reference.projection.run import ProjectionRun, run_projection
 from reference.projection.solver import ProjectionSolver, adams_bashforth_weights
 
 __all__ = [
     "SOLVER_NAME",
     "ProjectionOptionError",
+    "ProjectionRun",
     "ProjectionSolver",
     "adams_bashforth_weights",
     "check_options",

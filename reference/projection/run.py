@@ -1,7 +1,9 @@
-"""run_projection: a scene run with the projection solver, and its time plan.
+"""run_projection: a scene run with the projection solver on the run driver (mps.driver).
 
-The output and diagnostics times, the loop that steps to each and records the
-fields and diagnostics there, and the grid run dataset (mps.io.grid_dataset).
+`ProjectionRun` is the solver as the driver runs it: the driver owns the event times,
+the record, the progress bar and the stop; the adapter advances the solver to each
+event time in its own equal steps (`ProjectionSolver.advance_to`), samples it there, and
+builds the grid run dataset (mps.io.grid_dataset).
 """
 
 from __future__ import annotations
@@ -14,31 +16,116 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from mps import driver
 from mps.io import grid_dataset
-from mps.progress import advance_to, run_bar
 from mps.scene_model import Scene
-from reference.grid import grid_problem
-from reference.projection.options import SOLVER_NAME
+from mps.timing import Timer
+from reference.grid import GridProblem, grid_problem
+from reference.projection.options import SOLVER_NAME, ProjectionOptionError
 from reference.projection.solver import ProjectionSolver
 
+FIELDS = ("u", "v", "p", "T")
+METHOD = (
+    "MAC grid; Adams-Bashforth advection (centred, conservative), Crank-Nicolson diffusion "
+    "and buoyancy, incremental projection with rotational pressure update; DST/DCT "
+    "(+ tridiagonal) solves"
+)
 
-def _event_times(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
-    """Output times and diagnostics times (multiples of the interval, plus the end)."""
-    end = scene.end_time
-    interval = scene.diagnostics_interval
-    count = int(math.floor(end / interval + 1e-9))
-    t_diag = interval * np.arange(count + 1)
-    if end - t_diag[-1] > 1e-9 * end:
-        t_diag = np.append(t_diag, end)
-    outputs = np.asarray(scene.output_times, dtype=np.float64)
-    if outputs.size == 0:
-        outputs = np.array([0.0, end])
-    # A diagnostics time within round-off of an output time becomes that time, so no
-    # step of round-off size is ever taken between them.
-    nearest = np.abs(t_diag[:, None] - outputs[None, :])
-    close = nearest.min(axis=1) <= 1e-9 * end
-    t_diag[close] = outputs[nearest.argmin(axis=1)[close]]
-    return outputs, t_diag
+
+class ProjectionRun:
+    """The projection solver as mps.driver runs it (see the driver's Solver protocol)."""
+
+    title = SOLVER_NAME
+    exact_diagnostics = True
+    input_error = ProjectionOptionError
+    run_control = ()  # it steps from event to event: no step budget, no checkpoints
+    last_good_fields = False
+
+    def __init__(self, problem: GridProblem, options: Mapping[str, Any] | None = None) -> None:
+        start = wallclock.perf_counter()
+        self.solver = ProjectionSolver(problem, options)
+        self.build_seconds = wallclock.perf_counter() - start
+        self.problem = problem
+        self.timer = Timer()
+        self.label = f"projection {problem.scene.name} {problem.nx}x{problem.ny}"
+        self._stopped_at: tuple[float, int] | None = None  # the last event before a stop
+
+    @property
+    def t(self) -> float:
+        return self.solver.t if self._stopped_at is None else self._stopped_at[0]
+
+    @property
+    def step(self) -> int:
+        return self.solver.steps if self._stopped_at is None else self._stopped_at[1]
+
+    def advance(self, until: float, *, hard_stop: float, max_steps: int | None) -> None:
+        """The solver's equal steps to hard_stop (max_steps is None: the driver refuses it,
+        run_control being empty)."""
+        solver = self.solver
+        event = (solver.t, solver.steps)
+        try:
+            solver.advance_to(hard_stop)
+            # The step rule checks the velocity before each step; checked here too, a
+            # bad state is never an event the run goes on from.
+            if not math.isfinite(solver.advective_rate()):
+                raise FloatingPointError("non-finite velocity")
+        except FloatingPointError:
+            self._stopped_at = event
+            last_dt = math.nan if solver.dt_previous is None else solver.dt_previous
+            raise driver.NumericalBlowup(
+                reason="non_finite",
+                step=solver.steps,
+                time=solver.t,
+                detail=f"non-finite velocity (last dt = {last_dt:.3g}); lower the cfl option",
+                solver=SOLVER_NAME,
+                scene=self.problem.scene.name,
+            ) from None
+
+    def diagnostics(self) -> dict[str, float]:
+        values = self.solver.diagnostics()
+        previous = self.solver.dt_previous
+        values["dt"] = math.nan if previous is None else float(previous)
+        return values
+
+    def fields(self) -> dict[str, np.ndarray]:
+        u, v = self.solver.cell_velocity()
+        return {"u": u, "v": v, "p": self.solver.P.copy(), "T": self.solver.T.copy()}
+
+    def recorded_options(self) -> dict[str, Any]:
+        return dict(self.solver.options)
+
+    def dataset(
+        self, record: driver.Record, stop_reason: str, timings: Mapping[str, float]
+    ) -> xr.Dataset:
+        problem, solver = self.problem, self.solver
+        diagnostics = {
+            name: np.asarray(values, dtype=np.float64)
+            for name, values in record.diagnostics.items()
+        }
+        if "dt" in diagnostics and diagnostics["dt"].size and solver.first_dt is not None:
+            diagnostics["dt"][0] = solver.first_dt  # t = 0: the step about to be taken
+        return grid_dataset(
+            scene=problem.scene,
+            solver=SOLVER_NAME,
+            options=solver.options,
+            times=np.asarray(record.times, dtype=np.float64),
+            x=problem.x,
+            y=problem.y,
+            fields=record.stacked(FIELDS, (problem.ny, problem.nx)),
+            t_diag=np.asarray(record.t_diag, dtype=np.float64),
+            diagnostics=diagnostics,
+            # build: the solver's set-up; solve: the run on the driver after it.
+            timings={"build": self.build_seconds, "solve": timings["total"]},
+            extra_attrs={
+                "nx": problem.nx,
+                "ny": problem.ny,
+                "steps": self.step,
+                "stop_reason": stop_reason,
+                "method": METHOD,
+                "dt_note": "dt: the last step ending at t_diag (at t = 0: the first step)",
+                "pressure_time": "p is p^{n-1/2}, half a step behind u, v, T",
+            },
+        )
 
 
 def run_projection(
@@ -49,70 +136,4 @@ def run_projection(
     options: Mapping[str, Any] | None = None,
 ) -> xr.Dataset:
     """Run `scene` on `grid` with the MAC projection method; return a grid run dataset."""
-    problem = grid_problem(scene, grid)
-    start = wallclock.perf_counter()
-    solver = ProjectionSolver(problem, options)
-    build = wallclock.perf_counter() - start
-
-    outputs, t_diag = _event_times(scene)
-    events = np.unique(np.concatenate([outputs, t_diag]))
-    out_set = {float(t) for t in outputs}
-    diag_set = {float(t) for t in t_diag}
-    fields: dict[str, list[np.ndarray]] = {"u": [], "v": [], "p": [], "T": []}
-    diagnostics: dict[str, list[float]] = {}
-    last_dt = math.nan
-
-    def record(t: float) -> None:
-        if t in out_set:
-            u, v = solver.cell_velocity()
-            fields["u"].append(u)
-            fields["v"].append(v)
-            fields["p"].append(solver.P.copy())
-            fields["T"].append(solver.T.copy())
-        if t in diag_set:
-            values = solver.diagnostics()
-            values["dt"] = last_dt
-            for name, value in values.items():
-                diagnostics.setdefault(name, []).append(value)
-
-    start = wallclock.perf_counter()
-    bar = run_bar(
-        scene.end_time, f"projection {scene.name} {problem.nx}x{problem.ny}", enabled=progress
-    )
-    with bar:
-
-        def on_step(dt: float) -> None:
-            advance_to(bar, solver.t)  # solver.t is set before on_step is called
-
-        for t_event in events:
-            t_event = float(t_event)
-            if t_event > solver.t:
-                solver.advance_to(t_event, on_step)
-                last_dt = float(solver.dt_previous)
-            record(t_event)
-    solve = wallclock.perf_counter() - start
-    if diagnostics and solver.first_dt is not None:
-        diagnostics["dt"][0] = solver.first_dt  # t = 0: the step about to be taken
-
-    return grid_dataset(
-        scene=scene,
-        solver=SOLVER_NAME,
-        options=solver.options,
-        times=outputs,
-        x=problem.x,
-        y=problem.y,
-        fields={name: np.stack(values) for name, values in fields.items()},
-        t_diag=t_diag,
-        diagnostics={name: np.asarray(v, dtype=np.float64) for name, v in diagnostics.items()},
-        timings={"build": build, "solve": solve},
-        extra_attrs={
-            "nx": problem.nx,
-            "ny": problem.ny,
-            "steps": solver.steps,
-            "method": "MAC grid; Adams-Bashforth advection (centred, conservative), "
-            "Crank-Nicolson diffusion and buoyancy, incremental projection with rotational "
-            "pressure update; DST/DCT (+ tridiagonal) solves",
-            "dt_note": "dt: the last step ending at t_diag (at t = 0: the first step)",
-            "pressure_time": "p is p^{n-1/2}, half a step behind u, v, T",
-        },
-    )
+    return driver.run(ProjectionRun(grid_problem(scene, grid), options), scene, progress=progress)

@@ -171,10 +171,14 @@ class ProjectionSolver:
         return self._Vf[0][1:-1, 1:-1]
 
     # -- time step
+    def advective_rate(self) -> float:
+        """max|u| / dx + max|v| / dy of the current state: dt times this is the Courant number."""
+        return self._speed[0] / self.hx + self._speed[1] / self.hy
+
     def stable_dt(self) -> float:
         """The advective step limit; before anything moves, a limit from the buoyancy."""
         cfl = self.options["cfl"]
-        rate = self._speed[0] / self.hx + self._speed[1] / self.hy
+        rate = self.advective_rate()
         if not math.isfinite(rate):
             raise FloatingPointError(
                 f"projection solver: non-finite velocity at step {self.steps}, t = {self.t:.6g}"

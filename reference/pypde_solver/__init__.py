@@ -8,10 +8,11 @@ solves lap psi = -omega with psi = 0 on every wall.
     d omega/dt = -u.grad omega + Pr lap omega + Pr Ra dT/dx
     dT/dt      = -u.grad T     + lap T
 
-py-pde does the time loop: one `solve()` per run with its explicit stepper
-(forward Euler by default, or classical RK4), a callback tracker collecting
-diagnostics and snapshots at the scene's times (hit exactly: dt divides them)
-and moving the run bar (mps.progress.run_bar). The right-hand side is Numba. With option
+py-pde steps the state: its explicit fixed-step stepper (the one its `solve()`
+builds; forward Euler by default, or classical RK4) advances it from one of the
+scene's times to the next (hit exactly: dt divides them), and the run driver
+(mps.driver) samples the diagnostics and snapshots there and moves the run bar. The
+right-hand side is Numba. With option
 backend = "numba" py-pde compiles the whole stepper at every run (10-50 s) and
 its steps were slower too (hot_blob at 200, RK4: 219 s against 131 s, measured
 2026-12-14 under the same load); the default "numpy" backend drives the same
@@ -46,11 +47,11 @@ and unstable at 128 at the default dt.
 
 Modules: `options` (the options and their check), `kernels` (the Numba right-hand
 side and wall treatment), `streamfunction` (the fast streamfunction solve),
-`equation` (the py-pde PDE class), `run` (run_pypde: the time step, the trackers
-and the run dataset).
+`equation` (the py-pde PDE class), `run` (PypdeRun, py-pde's stepper on the run
+driver, with the time step and the run dataset; run_pypde).
 """
 
 from reference.pypde_solver.options import PypdeOptionError, check_options
-from reference.pypde_solver.run import run_pypde
+from reference.pypde_solver.run import PypdeRun, run_pypde
 
-__all__ = ["PypdeOptionError", "check_options", "run_pypde"]
+__all__ = ["PypdeOptionError", "PypdeRun", "check_options", "run_pypde"]

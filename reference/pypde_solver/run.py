@@ -1,7 +1,10 @@
-"""run_pypde: a scene run on py-pde, with its fixed time step and event times.
+"""run_pypde: a scene run on py-pde on the run driver (mps.driver), with its fixed step.
 
-The diffusion-limited step on the lattice of the output and diagnostics times, the
-trackers that record the fields and diagnostics there, and the grid run dataset.
+`PypdeRun` is the solver as the driver runs it: the driver owns the event times, the
+record, the progress bar and the stop; the adapter advances py-pde's own stepper (the
+one `PDEBase.solve` builds) to each event time with the diffusion-limited step on the
+lattice of the output and diagnostics times (`_lattice_dt`), samples the state there,
+and builds the grid run dataset (mps.io.grid_dataset).
 """
 
 from __future__ import annotations
@@ -15,9 +18,10 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from mps import driver
 from mps.io import grid_dataset
-from mps.progress import advance_to, run_bar
 from mps.scene_model import Scene
+from mps.timing import Timer
 from reference.grid import GridProblem, grid_diagnostics, grid_problem, require
 from reference.pypde_solver.equation import make_pde_class
 from reference.pypde_solver.options import SOLVER_NAME, PypdeOptionError, check_options
@@ -38,16 +42,6 @@ _STABILITY_LIMIT = {"euler": 0.25, "runge-kutta": 0.348}
 
 def _as_fraction(value: float) -> Fraction:
     return Fraction(value).limit_denominator(10**12)
-
-
-def _event_times(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
-    """Diagnostic times (every diagnostics_interval, and the end) and output times."""
-    n = int(math.floor(scene.end_time / scene.diagnostics_interval + 1e-9))
-    t_diag = [k * scene.diagnostics_interval for k in range(n + 1)]
-    if scene.end_time - t_diag[-1] > 1e-9 * scene.end_time:
-        t_diag.append(scene.end_time)
-    outputs = list(scene.output_times) or [0.0, scene.end_time]
-    return np.array(t_diag), np.array(outputs, dtype=np.float64)
 
 
 def _stable_dt(problem: GridProblem, scheme: str, safety: float) -> float:
@@ -81,6 +75,147 @@ def _lattice_dt(scene: Scene, dt_max: float) -> float:
     return base_float / steps
 
 
+class PypdeRun:
+    """py-pde's stepper as mps.driver runs it (see the driver's Solver protocol)."""
+
+    title = SOLVER_NAME
+    exact_diagnostics = True
+    input_error = PypdeOptionError
+    run_control = ()  # it steps from event to event: no step budget, no checkpoints
+    last_good_fields = False
+
+    def __init__(self, problem: GridProblem, opts: dict[str, Any]) -> None:
+        start = time.perf_counter()
+        import pde
+        from pde.solvers.base import SolverBase
+
+        scene = problem.scene
+        self.problem = problem
+        self.opts = opts
+        self.timer = Timer()
+        self.label = f"pypde {scene.name} {problem.nx}x{problem.ny}"
+        self.equation = make_pde_class()(
+            problem, first_order_walls=opts["wall_vorticity"] == "thom-first-order"
+        )
+        cartesian = pde.CartesianGrid(
+            [[0.0, scene.Lx], [0.0, scene.Ly]], [problem.nx, problem.ny], periodic=False
+        )
+        omega0 = pde.ScalarField(cartesian, 0.0, label="vorticity")
+        T0 = pde.ScalarField(cartesian, problem.initial_T().T.copy(), label="temperature")
+        self.state = pde.FieldCollection([omega0, T0])
+        dt_limit = (
+            opts["dt"]
+            if opts["dt"] is not None
+            else _stable_dt(problem, opts["scheme"], opts["dt_safety"])
+        )
+        self.dt = _lattice_dt(scene, dt_limit)
+        # Load (or compile, on a cold cache) the Numba kernels now, so "solve" times the
+        # steps only; then the fixed-step stepper py-pde's solve() would make (with the
+        # numba backend, py-pde compiles it here).
+        self.equation._rate_data(self.state.data)
+        self.stepping = SolverBase.from_name(
+            opts["scheme"], pde=self.equation, backend=opts["backend"], adaptive=False
+        )
+        self._stepper = self.stepping.make_stepper(state=self.state, dt=self.dt)
+        self.build_seconds = time.perf_counter() - start
+        self._t = 0.0
+        self._sampled: tuple[int, np.ndarray, np.ndarray, dict[str, float]] | None = None
+        self._stopped_at: tuple[float, int] | None = None  # the last event before a stop
+
+    @property
+    def t(self) -> float:
+        return self._t if self._stopped_at is None else self._stopped_at[0]
+
+    @property
+    def step(self) -> int:
+        steps = int(self.stepping.info.get("steps", 0))
+        return steps if self._stopped_at is None else self._stopped_at[1]
+
+    def advance(self, until: float, *, hard_stop: float, max_steps: int | None) -> None:
+        """Steps of dt to hard_stop, a multiple of dt (py-pde counts them itself; max_steps
+        is None: the driver refuses it, run_control being empty)."""
+        event = (self._t, self.step)
+        reached = self._stepper(self.state, self._t, hard_stop)
+        if abs(reached - hard_stop) > 1e-6 * self.dt:
+            raise RuntimeError(
+                f"pypde: stepped to t = {reached!r}, not the event time {hard_stop!r}; "
+                f"the step dt = {self.dt} missed it"
+            )
+        self._t = float(hard_stop)
+        try:
+            self._sample()  # every event is checked: the run goes on from good states only
+        except driver.NumericalBlowup:
+            self._stopped_at = event
+            raise
+
+    def _sample(self) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+        """The cell velocity and diagnostics of the current state (once per state)."""
+        step = self.step
+        if self._sampled is None or self._sampled[0] != step:
+            data = self.state.data
+            try:
+                with np.errstate(over="raise", invalid="raise"):
+                    if not np.all(np.isfinite(data)):
+                        raise FloatingPointError("non-finite state")
+                    u, v = self.equation.velocity(np.ascontiguousarray(data[0]))
+                    row = grid_diagnostics(self.problem, u.T, v.T, data[1].T)
+            except FloatingPointError:
+                raise driver.NumericalBlowup(
+                    reason="non_finite",
+                    step=step,
+                    time=self._t,
+                    detail=(
+                        f"the state is not finite (dt = {self.dt:.3g}); try a smaller option "
+                        f"dt_safety (now {self.opts['dt_safety']}) or option dt"
+                    ),
+                    solver=SOLVER_NAME,
+                    scene=self.problem.scene.name,
+                ) from None
+            row["dt"] = self.dt
+            self._sampled = (step, u, v, row)
+        return self._sampled[1:]
+
+    def diagnostics(self) -> dict[str, float]:
+        return dict(self._sample()[2])
+
+    def fields(self) -> dict[str, np.ndarray]:
+        u, v, _ = self._sample()
+        T = self.state.data[1]
+        return {"u": u.T.copy(), "v": v.T.copy(), "p": np.full(T.T.shape, np.nan), "T": T.T.copy()}
+
+    def recorded_options(self) -> dict[str, Any]:
+        return dict(self.opts)
+
+    def dataset(
+        self, record: driver.Record, stop_reason: str, timings: Mapping[str, float]
+    ) -> xr.Dataset:
+        problem = self.problem
+        names = sorted(record.diagnostics)
+        recorded_options = dict(self.opts)
+        recorded_options["dt"] = self.dt
+        return grid_dataset(
+            scene=problem.scene,
+            solver=SOLVER_NAME,
+            options=recorded_options,
+            times=np.asarray(record.times, dtype=np.float64),
+            x=problem.x,
+            y=problem.y,
+            fields=record.stacked(("u", "v", "T", "p"), (problem.ny, problem.nx)),
+            t_diag=np.asarray(record.t_diag, dtype=np.float64),
+            diagnostics={name: np.asarray(record.diagnostics[name]) for name in names},
+            # build: the equation, its Numba kernels and py-pde's stepper; solve: the run.
+            timings={"build": self.build_seconds, "solve": timings["total"]},
+            extra_attrs={
+                "pressure": PRESSURE_NOTE,
+                "formulation": "vorticity-streamfunction, cell-centred, py-pde CartesianGrid",
+                "time_step": self.dt,
+                "steps": self.step,
+                "stop_reason": stop_reason,
+                "pypde_backend": self.opts["backend"],
+            },
+        )
+
+
 def run_pypde(
     scene: Scene,
     grid: str | int | tuple[int, int],
@@ -89,124 +224,9 @@ def run_pypde(
     options: Mapping[str, Any] | None = None,
 ) -> xr.Dataset:
     """Run `scene` on py-pde at `grid`; a grid run (mps.io.grid_dataset) with solver "pypde"."""
-    t_build = time.perf_counter()
     require(scene, SOLVER_NAME, composition=False)
     opts = check_options(options)
     problem = grid_problem(scene, grid)
     if problem.nx < 4 or problem.ny < 4:
         raise PypdeOptionError(f"grid = {grid!r}: pypde needs at least 4 cells on each axis")
-
-    import pde
-
-    pde_class = make_pde_class()
-    equation = pde_class(problem, first_order_walls=opts["wall_vorticity"] == "thom-first-order")
-    cartesian = pde.CartesianGrid(
-        [[0.0, scene.Lx], [0.0, scene.Ly]], [problem.nx, problem.ny], periodic=False
-    )
-    omega0 = pde.ScalarField(cartesian, 0.0, label="vorticity")
-    T0 = pde.ScalarField(cartesian, problem.initial_T().T.copy(), label="temperature")
-    state = pde.FieldCollection([omega0, T0])
-
-    dt_limit = (
-        opts["dt"]
-        if opts["dt"] is not None
-        else _stable_dt(problem, opts["scheme"], opts["dt_safety"])
-    )
-    dt = _lattice_dt(scene, dt_limit)
-    t_diag, t_out = _event_times(scene)
-
-    diag_rows: list[dict[str, float]] = []
-    snapshots: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-
-    def nearest(times: np.ndarray, t: float) -> int | None:
-        """Index of the event within half a step of t (the stepper lands on the lattice)."""
-        k = int(np.argmin(np.abs(times - t)))
-        return k if abs(times[k] - t) <= 0.5 * dt else None
-
-    def record(field, t: float) -> None:
-        data = field.data
-        try:
-            with np.errstate(over="raise", invalid="raise"):
-                if not np.all(np.isfinite(data)):
-                    raise FloatingPointError("non-finite state")
-                u, v = equation.velocity(np.ascontiguousarray(data[0]))
-                T = data[1]
-                row = grid_diagnostics(problem, u.T, v.T, T.T)
-        except FloatingPointError:
-            raise FloatingPointError(
-                f"pypde: the run blew up by t = {t:.6g} (dt = {dt:.3g}); "
-                f"try a smaller option dt_safety (now {opts['dt_safety']}) or option dt"
-            ) from None
-        if nearest(t_diag, t) is not None:
-            row["dt"] = dt
-            diag_rows.append(row)
-        k = nearest(t_out, t)
-        if k is not None:
-            snapshots[k] = (u.T.copy(), v.T.copy(), T.T.copy())
-
-    events = np.unique(np.concatenate([t_diag, t_out]))
-
-    # Our run bar, not py-pde's ProgressTracker (which knows no pool worker's line),
-    # moved at the event times where the solver stops anyway: no extra interrupts.
-    def record_and_show(field, t: float) -> None:
-        record(field, t)
-        advance_to(bar, t)
-
-    trackers: list[Any] = [pde.trackers.CallbackTracker(record_and_show, interrupts=events)]
-    backend = opts["backend"]
-    # Load (or compile, on a cold cache) the Numba kernels now, so "solve" times the loop only.
-    equation._rate_data(state.data)
-    build_seconds = time.perf_counter() - t_build
-
-    bar = run_bar(scene.end_time, f"pypde {scene.name} {problem.nx}x{problem.ny}", enabled=progress)
-    t_solve = time.perf_counter()
-    with bar:
-        _, info = equation.solve(
-            state,
-            t_range=scene.end_time,
-            dt=dt,
-            tracker=trackers,
-            solver=opts["scheme"],
-            backend=backend,
-            ret_info=True,
-        )
-    solve_total = time.perf_counter() - t_solve
-    compile_seconds = float(info["controller"]["profiler"].get("compilation", 0.0))
-
-    if len(snapshots) != len(t_out) or len(diag_rows) != len(t_diag):
-        raise RuntimeError(
-            f"pypde: collected {len(snapshots)}/{len(t_out)} snapshots and "
-            f"{len(diag_rows)}/{len(t_diag)} diagnostics; the step dt = {dt} missed an event time"
-        )
-    shape = (len(t_out), problem.ny, problem.nx)
-    fields = {name: np.empty(shape) for name in ("u", "v", "T")}
-    for k in range(len(t_out)):
-        fields["u"][k], fields["v"][k], fields["T"][k] = snapshots[k]
-    fields["p"] = np.full(shape, np.nan)
-    names = sorted({name for row in diag_rows for name in row})
-    diagnostics = {name: np.array([row.get(name, np.nan) for row in diag_rows]) for name in names}
-
-    recorded_options = dict(opts)
-    recorded_options["dt"] = dt
-    return grid_dataset(
-        scene=scene,
-        solver=SOLVER_NAME,
-        options=recorded_options,
-        times=t_out,
-        x=problem.x,
-        y=problem.y,
-        fields=fields,
-        t_diag=t_diag,
-        diagnostics=diagnostics,
-        timings={
-            "build": build_seconds + compile_seconds,
-            "solve": solve_total - compile_seconds,
-        },
-        extra_attrs={
-            "pressure": PRESSURE_NOTE,
-            "formulation": "vorticity-streamfunction, cell-centred, py-pde CartesianGrid",
-            "time_step": dt,
-            "steps": int(info.get("solver", {}).get("steps", 0)),
-            "pypde_backend": backend,
-        },
-    )
+    return driver.run(PypdeRun(problem, opts), scene, progress=progress)
