@@ -95,12 +95,10 @@ def _input_errors() -> tuple[type[BaseException], ...]:
 
 
 def _blowup_error() -> tuple[type[BaseException], ...]:
-    try:
-        from mps.run import SimulationBlowup
+    """Every solver's stop (MPS's SimulationBlowup, the grids' NumericalBlowup)."""
+    from mps.driver import RunStopped  # loads no solver
 
-        return (SimulationBlowup,)
-    except ImportError:
-        return ()
+    return (RunStopped,)
 
 
 # --------------------------------------------------------------------------- commands
