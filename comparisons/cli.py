@@ -221,10 +221,12 @@ def cmd_study(args: argparse.Namespace) -> int:
     except ImportError:
         raise InputError(f"study {args.study}: not available in this build yet") from None
     from comparisons.report import REPORT_DIR, write_study_page
+    from comparisons.studies.common import StudySettings
 
-    result = module.run_study(
+    settings = StudySettings(
         quick=args.quick, scheduler=args.scheduler, progress=not args.quiet, out_dir=REPORT_DIR
     )
+    result = module.run_study(settings)
     print(write_study_page(result, REPORT_DIR))
     return 0
 

@@ -40,14 +40,42 @@ def save_figure(
     return out
 
 
-def style_unit_panel(ax: Any, title: str, *, bottom: bool, left: bool, size: int = 9) -> None:
-    """A square field panel of the unit box: equal aspect, title, axis labels on the edges."""
+def field_panels(rows: int, columns: int, panel: float, margin: float) -> tuple[Any, Any]:
+    """A figure of rows x columns unit-box field panels, `panel` inches square each and
+    `margin` inches wider for the colour bar, and its axes as a 2-d array."""
+    return new_figure(
+        rows,
+        columns,
+        figsize=(panel * columns + margin, panel * rows + 0.6),
+        constrained_layout=True,
+        squeeze=False,
+    )
+
+
+def style_unit_panel(axes: Any, row: int, col: int, title: str, size: int = 9) -> None:
+    """Panel (row, col) of `field_panels` as a square field of the unit box: equal aspect,
+    title, axis labels on the bottom row and the left column only."""
+    ax = axes[row, col]
     ax.set_aspect("equal")
     ax.set_xlim(0, 1)
     ax.set_ylim(0, 1)
     ax.set_title(title, fontsize=size)
     ax.tick_params(labelsize=size - 2)
-    if bottom:
+    if row == axes.shape[0] - 1:
         ax.set_xlabel("x (nondimensional)", fontsize=size - 1)
-    if left:
+    if col == 0:
         ax.set_ylabel("y (nondimensional)", fontsize=size - 1)
+
+
+def grid_field_image(ax: Any, ds: Any, name: str, k: int, cmap: str) -> Any:
+    """Field `name` of a grid run at snapshot `k` as cells on the 0 to 1 colour range that T
+    and C share; the image, for a colour bar."""
+    return ax.pcolormesh(
+        ds["x"].values,
+        ds["y"].values,
+        ds[name].values[k],
+        cmap=cmap,
+        vmin=0.0,
+        vmax=1.0,
+        shading="nearest",
+    )

@@ -10,13 +10,20 @@ from __future__ import annotations
 import importlib
 import math
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from comparisons.interpolate import interpolation_error_table
 from comparisons.store import RunStore
 from comparisons.studies.arrangement import run_study as run_arrangement_study
-from comparisons.studies.common import FIGURE_TIMES, StudyResult, format_order, write_csv
+from comparisons.studies.common import (
+    FIGURE_TIMES,
+    StudyResult,
+    StudySettings,
+    format_order,
+    write_csv,
+)
 from comparisons.studies.heavy_layer_numbers import BENARD_REFERENCES, steady_differences
 from comparisons.studies.measures import FLOOR_MARGIN
 from comparisons.studies.method_variants import DEFAULT_NAME
@@ -249,18 +256,20 @@ def make_report(
 ) -> Path:
     started = time.perf_counter()
     out_dir.mkdir(parents=True, exist_ok=True)
-    store = RunStore()
-    arrangement = run_arrangement_study(
-        quick=quick, scheduler=scheduler, progress=progress, out_dir=out_dir, store=store
+    # One run store for every study, so that a run two studies share is made once.
+    settings = StudySettings(
+        quick=quick, scheduler=scheduler, progress=progress, out_dir=out_dir, store=RunStore()
     )
+    arrangement = run_arrangement_study(settings)
     sections: list[StudyResult] = [arrangement]
+    # The other studies run their quick sets unless the full ones are asked for.
+    optional_settings = replace(settings, quick=not full)
     for name in OPTIONAL_STUDIES:
         try:
             module = importlib.import_module(f"comparisons.studies.{name}")
         except ImportError:
             continue
-        kwargs: dict[str, Any] = dict(quick=not full, scheduler=scheduler, progress=progress)
-        sections.append(module.run_study(out_dir=out_dir, store=store, **kwargs))
+        sections.append(module.run_study(optional_settings))
     sections.append(interpolation_section(quick, out_dir))
     elapsed = time.perf_counter() - started
     text = "\n".join(

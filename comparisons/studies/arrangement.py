@@ -19,16 +19,21 @@ import xarray as xr
 from comparisons import metrics
 from comparisons.interpolate import time_index
 from comparisons.mismatch import field_mismatch, mismatch_over_time
-from comparisons.plots import new_figure, save_figure, style_unit_panel
-from comparisons.store import RunSpec, RunStore
+from comparisons.plots import (
+    field_panels,
+    grid_field_image,
+    new_figure,
+    save_figure,
+    style_unit_panel,
+)
+from comparisons.store import RunSpec
 from comparisons.studies.common import (
     FIGURE_TIMES,
     FULL_LEVELS,
     OUTPUT_STEP,
     QUICK_LEVELS,
     StudyResult,
-    converged_reference,
-    execute_specs,
+    StudySettings,
     mps_spec,
     read_results,
     run_wall_time,
@@ -100,13 +105,7 @@ def figure_temperature(
     mps_runs: dict[str, xr.Dataset], grid_runs: dict[str, xr.Dataset], out: Path, command: str
 ) -> Path:
     columns = list(mps_runs) + list(grid_runs)
-    fig, axes = new_figure(
-        len(FIGURE_TIMES),
-        len(columns),
-        figsize=(2.6 * len(columns) + 1.0, 2.6 * len(FIGURE_TIMES) + 0.6),
-        constrained_layout=True,
-        squeeze=False,
-    )
+    fig, axes = field_panels(len(FIGURE_TIMES), len(columns), 2.6, 1.0)
     image = None
     for row, t in enumerate(FIGURE_TIMES):
         for col, label in enumerate(columns):
@@ -116,23 +115,8 @@ def figure_temperature(
                 image = ax.scatter(x, y, c=T, s=3.0, cmap="inferno", vmin=0.0, vmax=1.0)
             else:
                 ds = grid_runs[label]
-                k = time_index(ds["time"].values, t)
-                image = ax.pcolormesh(
-                    ds["x"].values,
-                    ds["y"].values,
-                    ds["T"].values[k],
-                    cmap="inferno",
-                    vmin=0.0,
-                    vmax=1.0,
-                    shading="nearest",
-                )
-            style_unit_panel(
-                ax,
-                f"{label}, t = {t:g}",
-                bottom=row == len(FIGURE_TIMES) - 1,
-                left=col == 0,
-                size=9,
-            )
+                image = grid_field_image(ax, ds, "T", time_index(ds["time"].values, t), "inferno")
+            style_unit_panel(axes, row, col, f"{label}, t = {t:g}", size=9)
     cbar = fig.colorbar(image, ax=axes, shrink=0.8)
     cbar.set_label("T (nondimensional)")
     return save_figure(fig, out, "Fig. 2: temperature.", command)
@@ -174,16 +158,10 @@ def _particle_fields(ds: xr.Dataset, t: float) -> dict[str, Any]:
     }
 
 
-def run_study(
-    *,
-    quick: bool = False,
-    scheduler: str | None = None,
-    progress: bool = True,
-    out_dir: Path = Path("reports"),
-    store: RunStore | None = None,
-) -> StudyResult:
-    p = plan(quick)
-    store, command = study_start("make compare", quick, out_dir, store)
+def run_study(settings: StudySettings) -> StudyResult:
+    study = study_start("make compare", settings)
+    command, out_dir = study.command, settings.out_dir
+    p = plan(settings.quick)
     scene = study_scene(p.output_step)
     a_name, a_note = arrangement_a()
     labels = {"(a)": f"(a) {a_name}", "(b)": "(b) lattice"}
@@ -193,10 +171,10 @@ def run_study(
     }
     for solver in REFERENCE_SOLVERS:
         specs[f"{solver} {p.grid}"] = RunSpec(solver, scene, {"grid": p.grid}, label=solver)
-    runs, failed = read_results(execute_specs(specs, store, scheduler, progress))
+    runs, failed = read_results(study.execute_specs(specs))
     mps_runs = {k: v for k, v in runs.items() if v.attrs["layout"] == "particles"}
     grid_runs = {k: v for k, v in runs.items() if v.attrs["layout"] == "grid"}
-    converged = read_run(converged_reference(p.converged_levels, store.root, progress))
+    converged = read_run(study.converged_reference(p.converged_levels))
     references = {**grid_runs, "converged": converged}
 
     figures = []

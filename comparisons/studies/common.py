@@ -1,10 +1,11 @@
 """What every study shares: its result, start, scenes and runs, tables and number formats.
 
-A study starts with `study_start` (its run store, output folder and the command that
-regenerates it), describes its runs as `StudyRun`s (`mps_run`, `grid_run`) on a scene from
-`study_scene`, runs them through the executor (`execute`, `execute_specs`), reads them back
-(`read_results`), writes its tables with `write_csv` and formats its numbers with the
-`format_*` helpers, so that one number reads the same in every section of the report.
+Every study is `run_study(settings: StudySettings) -> StudyResult`. It starts with
+`study_start` (its run store, output folder and the command that regenerates it: a
+`StartedStudy`), describes its runs as `StudyRun`s (`mps_run`, `grid_run`) on a scene from
+`study_scene`, runs them through the executor (`StartedStudy.execute`, `.execute_specs`),
+reads them back (`read_results`), writes its tables with `write_csv` and formats its numbers
+with the `format_*` helpers, so that one number reads the same in every section of the report.
 Figures are drawn with `comparisons.plots`; failed runs are described by
 `comparisons.studies.failures`; errors against the converged reference and observed orders
 come from `comparisons.studies.measures`.
@@ -57,14 +58,72 @@ class StudyResult:
     numbers: dict[str, Any] = field(default_factory=dict)
 
 
-def study_start(
-    command: str, quick: bool, out_dir: Path, store: RunStore | None
-) -> tuple[RunStore, str]:
-    """Every study's start: the run store (a new one unless given), `out_dir` made, and the
-    command that regenerates the study (`command` plus its quick flag)."""
-    out_dir.mkdir(parents=True, exist_ok=True)
+@dataclass(frozen=True)
+class StudySettings:
+    """How a study is run, the same for every study (the command line, the report and the
+    tests each build one): the quick or the full set, the dask scheduler's address (None: a
+    local pool), whether to show progress, the folder its figures and tables go to, and the
+    run store (None: a new one at the default root)."""
+
+    quick: bool = False
+    scheduler: str | None = None
+    progress: bool = True
+    out_dir: Path = Path("reports")
+    store: RunStore | None = None
+
+
+@dataclass(frozen=True)
+class StartedStudy:
+    """A study under way (from `study_start`): its settings, the run store it uses, the
+    command that regenerates it and when it started. Its runs go through it, so that every
+    study runs them with the same store, scheduler and progress setting."""
+
+    settings: StudySettings
+    store: RunStore
+    command: str
+    started: float
+
+    def execute(self, runs: Iterable[StudyRun]) -> dict[str, Path]:
+        """Run what the store lacks; the run file (or failure record) of each run, by label."""
+        runs = list(runs)
+        paths = self._run_specs([r.spec for r in runs])
+        return {r.label: Path(p) for r, p in zip(runs, paths)}
+
+    def execute_specs(self, specs: dict[str, RunSpec]) -> dict[str, Path]:
+        """`execute` for run specs given by label."""
+        return dict(zip(specs, self._run_specs(list(specs.values()))))
+
+    def _run_specs(self, specs: list[RunSpec]) -> list[Path]:
+        s = self.settings
+        return run_specs(specs, store=self.store, scheduler=s.scheduler, progress=s.progress)
+
+    def converged_reference(self, levels: tuple[int, int, int]) -> Path:
+        """The grid-converged hot_blob reference, made once per levels and per content of the
+        code that makes it (reference.converged and the projection solver it runs), kept
+        under the run store's root."""
+        path = (
+            self.store.root / "converged" / f"hot_blob-{'-'.join(map(str, levels))}-"
+            f"{code_hash(('reference.converged',))}.nc"
+        )
+        if not path.exists():
+            make_converged_reference(path, levels=levels, progress=self.settings.progress)
+        return path
+
+    def timing_note(self, run_seconds: float) -> str:
+        """How long the study took here, and the sum of its runs' own wall times."""
+        return (
+            f"This study took {time.perf_counter() - self.started:.0f} s on this machine "
+            f"(stored runs reused); its runs' own wall times sum to {run_seconds:.0f} s.\n"
+        )
+
+
+def study_start(command: str, settings: StudySettings) -> StartedStudy:
+    """Every study's start: the run store (a new one unless given), the output folder made,
+    and the command that regenerates the study (`command` plus its quick flag)."""
+    settings.out_dir.mkdir(parents=True, exist_ok=True)
     quick_flag = " QUICK=1" if command.startswith("make ") else " --quick"
-    return store or RunStore(), command + (quick_flag if quick else "")
+    regenerate = command + (quick_flag if settings.quick else "")
+    return StartedStudy(settings, settings.store or RunStore(), regenerate, time.perf_counter())
 
 
 def study_scene(step: float, name: str = "hot_blob", end_time: float | None = None) -> Scene:
@@ -138,22 +197,6 @@ def unique_runs(runs: Iterable[StudyRun]) -> list[StudyRun]:
     return list({r.label: r for r in runs}.values())
 
 
-def execute(
-    runs: list[StudyRun], store: RunStore, scheduler: str | None, progress: bool
-) -> dict[str, Path]:
-    """Run what `store` lacks; the run file (or failure record) of each run, by label."""
-    paths = run_specs([r.spec for r in runs], store=store, scheduler=scheduler, progress=progress)
-    return {r.label: Path(p) for r, p in zip(runs, paths)}
-
-
-def execute_specs(
-    specs: dict[str, RunSpec], store: RunStore, scheduler: str | None, progress: bool
-) -> dict[str, Path]:
-    """`execute` for run specs given by label."""
-    paths = run_specs(list(specs.values()), store=store, scheduler=scheduler, progress=progress)
-    return dict(zip(specs, paths))
-
-
 def read_results(paths: dict[str, Path]) -> tuple[dict[str, xr.Dataset], dict[str, Path]]:
     """The run files read back by label, and the failure records of the runs that failed."""
     failed = {label: path for label, path in paths.items() if is_failure(path)}
@@ -164,18 +207,6 @@ def read_results(paths: dict[str, Path]) -> tuple[dict[str, xr.Dataset], dict[st
 def run_wall_time(ds: xr.Dataset) -> float:
     """The whole solver call's wall time of a run file (s), NaN if not recorded."""
     return float(ds.attrs.get("run_wall_time", math.nan))
-
-
-def converged_reference(levels: tuple[int, int, int], root: Path, progress: bool) -> Path:
-    """The grid-converged hot_blob reference, made once per levels and per content of the
-    code that makes it (reference.converged and the projection solver it runs)."""
-    path = (
-        root / "converged" / f"hot_blob-{'-'.join(map(str, levels))}-"
-        f"{code_hash(('reference.converged',))}.nc"
-    )
-    if not path.exists():
-        make_converged_reference(path, levels=levels, progress=progress)
-    return path
 
 
 # --------------------------------------------------------------------------- tables
@@ -236,9 +267,11 @@ def tables_line(names: list[str], command: str, notes: dict[str, str] | None = N
     return f"{'Table' if len(names) == 1 else 'Tables'}: {listed}. Regenerate: `{command}`."
 
 
-def timing_note(started: float, run_seconds: float) -> str:
-    """How long the study took here, and the sum of its runs' own wall times."""
-    return (
-        f"This study took {time.perf_counter() - started:.0f} s on this machine (stored runs "
-        f"reused); its runs' own wall times sum to {run_seconds:.0f} s.\n"
-    )
+def figures_and_tables(
+    figures: dict[str, str], tables: list[str], command: str, notes: dict[str, str] | None = None
+) -> list[str]:
+    """A section's closing lines: its figures (alt text: file name) and its `tables_line`."""
+    lines = []
+    for alt, name in figures.items():
+        lines += ["", f"![{alt}]({name})"]
+    return lines + ["", tables_line(tables, command, notes), ""]

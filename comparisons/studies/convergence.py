@@ -15,7 +15,6 @@ standard error. The "linear" columns stay (the seed's comparison is on grids).
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,16 +23,16 @@ import numpy as np
 import xarray as xr
 
 from comparisons.plots import new_figure, save_figure
-from comparisons.store import RunStore
 from comparisons.studies.common import (
     ARRANGEMENT_NAMES,
     FULL_LEVELS,
     OUTPUT_STEP,
     QUICK_LEVELS,
+    StartedStudy,
     StudyResult,
     StudyRun,
-    converged_reference,
-    execute,
+    StudySettings,
+    figures_and_tables,
     format_counts,
     grid_run,
     mps_run,
@@ -41,12 +40,10 @@ from comparisons.studies.common import (
     relaxed_missing,
     study_scene,
     study_start,
-    tables_line,
-    timing_note,
     write_csv,
     yes_no,
 )
-from comparisons.studies.failures import failure_lines
+from comparisons.studies.failures import failed_runs_block
 from comparisons.studies.measures import (
     AT_PARTICLES,
     ERROR_TIMES,
@@ -200,31 +197,43 @@ def _plot_at_particles(
         )
 
 
-def _plot_at_particles_floor(ax: Any, series: dict[str, list[dict[str, Any]]], x: str) -> None:
-    """The at-particles floor: per abscissa the largest over the MPS runs (it depends a
-    little on where the particles are)."""
-    floors: dict[float, float] = {}
+def _plot_floors(ax: Any, series: dict[str, list[dict[str, Any]]], x: str) -> None:
+    """The MPS series' floors against abscissa `x`: the interpolation floor (dotted) and the
+    at-particles floor (dashed like the at-particles errors), each per abscissa the largest
+    over the MPS runs (the at-particles one depends a little on where the particles are)."""
+    interpolation: dict[float, float] = {}
+    at_particles: dict[float, float] = {}
     for name, group in series.items():
+        if not name.startswith("MPS"):
+            continue
+        interpolation.update({g[x]: g["interpolation_floor_rms"] for g in group})
         for g in group:
             f = g.get("at_particles_floor_rms", math.nan)
-            if name.startswith("MPS") and math.isfinite(f):
-                floors[g[x]] = max(f, floors.get(g[x], 0.0))
-    if floors:
-        xs = sorted(floors)
-        ax.plot(
-            xs,
-            [floors[v] for v in xs],
-            "k--",  # dashed like the at-particles errors; the linear floor is dotted
-            lw=0.8,
-            label=f"{AT_PARTICLES} floor",
-        )
+            if math.isfinite(f):
+                at_particles[g[x]] = max(f, at_particles.get(g[x], 0.0))
+    for floors, style, lw, label in (
+        (interpolation, "k:", 1, f"interpolation floor ({METHOD})"),
+        (at_particles, "k--", 0.8, f"{AT_PARTICLES} floor"),
+    ):
+        if floors:
+            xs = sorted(floors)
+            ax.plot(xs, [floors[v] for v in xs], style, lw=lw, label=label)
+
+
+def _style_error_axes(ax: Any, t: float, xlabel: str) -> None:
+    """Log-log axes of the error against the converged reference at time `t`."""
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("RMS error of T vs converged reference (nondimensional)")
+    ax.set_title(f"t = {t:g}", fontsize=9)
+    ax.legend(fontsize=7)
 
 
 def figure_error_vs_n(rows: list[dict[str, Any]], out: Path, command: str) -> Path:
     fig, axes = new_figure(1, len(ERROR_TIMES), figsize=(11, 4.4), constrained_layout=True)
     for ax, t in zip(np.atleast_1d(axes), ERROR_TIMES):
         series = _series(rows, t)
-        floor_pts: dict[int, float] = {}
         for name, group in series.items():
             if not name.startswith("MPS"):
                 continue
@@ -233,19 +242,8 @@ def figure_error_vs_n(rows: list[dict[str, Any]], out: Path, command: str) -> Pa
                 n, [g["rms_T"] for g in group], marker="o", label=f"{name} ({METHOD})"
             )
             _plot_at_particles(ax, group, "particles", line.get_color(), name)
-            floor_pts.update({g["particles"]: g["interpolation_floor_rms"] for g in group})
-        if floor_pts:
-            ns = sorted(floor_pts)
-            ax.plot(
-                ns, [floor_pts[n] for n in ns], "k:", lw=1, label=f"interpolation floor ({METHOD})"
-            )
-        _plot_at_particles_floor(ax, series, "particles")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel("fluid particles N")
-        ax.set_ylabel("RMS error of T vs converged reference (nondimensional)")
-        ax.set_title(f"t = {t:g}", fontsize=9)
-        ax.legend(fontsize=7)
+        _plot_floors(ax, series, "particles")
+        _style_error_axes(ax, t, "fluid particles N")
     caption = (
         f"MPS error against particle count; solid: {METHOD} onto the reference's cells, dashed: "
         f"{AT_PARTICLES} (reference sampled at the particles)."
@@ -259,7 +257,6 @@ def figure_error_vs_spacing(
     fig, axes = new_figure(1, len(ERROR_TIMES), figsize=(11, 4.6), constrained_layout=True)
     for ax, t in zip(np.atleast_1d(axes), ERROR_TIMES):
         series = _series(rows, t)
-        floor_pts: dict[float, float] = {}
         for name, group in series.items():
             h = [g["l0"] for g in group]
             mps = name.startswith("MPS")
@@ -268,23 +265,14 @@ def figure_error_vs_spacing(
             (line,) = ax.plot(h, [g["rms_T"] for g in group], style, ms=4, label=label)
             if mps:
                 _plot_at_particles(ax, group, "l0", line.get_color(), name)
-                floor_pts.update({g["l0"]: g["interpolation_floor_rms"] for g in group})
-        if floor_pts:
-            hs = sorted(floor_pts)
-            ax.plot(
-                hs, [floor_pts[h] for h in hs], "k:", lw=1, label=f"interpolation floor ({METHOD})"
-            )
-        _plot_at_particles_floor(ax, series, "l0")
+        _plot_floors(ax, series, "l0")
         ref = reference_error_at(reference_error, t)
         if ref > 0.0:
             ax.axhline(ref, color="0.6", lw=1, ls="-.", label="converged reference's own error")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
+        _style_error_axes(
+            ax, t, "l0 (MPS) or cell size 1/(cells per side) (grids) (nondimensional)"
+        )
         ax.invert_xaxis()
-        ax.set_xlabel("l0 (MPS) or cell size 1/(cells per side) (grids) (nondimensional)")
-        ax.set_ylabel("RMS error of T vs converged reference (nondimensional)")
-        ax.set_title(f"t = {t:g}", fontsize=9)
-        ax.legend(fontsize=7)
     caption = (
         f"Error against spacing, MPS and grid references; MPS solid: {METHOD}, dashed: "
         f"{AT_PARTICLES}."
@@ -315,17 +303,11 @@ class ConvergenceData:
         return reference_errors(self.reference)
 
 
-def collect(
-    runs: list[StudyRun],
-    p: ConvergencePlan,
-    store: RunStore,
-    scheduler: str | None,
-    progress: bool,
-) -> ConvergenceData:
+def collect(runs: list[StudyRun], p: ConvergencePlan, study: StartedStudy) -> ConvergenceData:
     """Run (or reuse) `runs`, and measure each against the grid-converged reference."""
-    paths = execute(runs, store, scheduler, progress)
+    paths = study.execute(runs)
     datasets, failed = read_results(paths)
-    reference_path = converged_reference(p.converged_levels, store.root, progress)
+    reference_path = study.converged_reference(p.converged_levels)
     reference = load_converged_reference(reference_path)
     rows = error_rows(runs, datasets, reference)
     return ConvergenceData(
@@ -342,19 +324,11 @@ def collect(
     )
 
 
-def run_study(
-    *,
-    quick: bool = False,
-    scheduler: str | None = None,
-    progress: bool = True,
-    out_dir: Path = Path("reports"),
-    store: RunStore | None = None,
-) -> StudyResult:
-    started = time.perf_counter()
-    p = plan(quick)
-    store, command = study_start("mpsbench study convergence", quick, out_dir, store)
-    scene = study_scene(p.output_step)
-    data = collect(convergence_runs(p, scene), p, store, scheduler, progress)
+def run_study(settings: StudySettings) -> StudyResult:
+    study = study_start("mpsbench study convergence", settings)
+    command, out_dir = study.command, settings.out_dir
+    p = plan(settings.quick)
+    data = collect(convergence_runs(p, study_scene(p.output_step)), p, study)
     figures = [
         figure_error_vs_n(data.rows, out_dir / "fig_convergence_error_vs_n.png", command),
         figure_error_vs_spacing(
@@ -367,7 +341,7 @@ def run_study(
     table = write_csv(out_dir / "convergence_errors.csv", data.rows)
     order_table = write_csv(out_dir / "convergence_orders.csv", order_rows(data.orders))
     run_seconds = sum(r["wall_time"] for r in data.rows if r["time"] == ERROR_TIMES[0])
-    markdown = _markdown(data, command) + timing_note(started, run_seconds)
+    markdown = _markdown(data, command) + study.timing_note(run_seconds)
     numbers = {
         "orders": {
             f"{k[0]} t={k[1]:g}": (v["l0"].slope, v["l0"].stderr)
@@ -501,15 +475,13 @@ def _markdown(data: ConvergenceData, command: str) -> str:
             f"| {r['run']} | {r['time']:g} | {r['rms_T']:.2e} | {other} | {floor} | "
             f"{yes_no(r['resolved'])} | {at} | {r['wall_time']:.1f} |"
         )
-    lines += [""]
-    if data.failed:
-        lines += ["Runs that failed:", "", *failure_lines(data.failed), ""]
-    lines += [
-        "![Error against N](fig_convergence_error_vs_n.png)",
-        "",
-        "![Error against spacing](fig_convergence_error_vs_spacing.png)",
-        "",
-        tables_line(["convergence_errors.csv", "convergence_orders.csv"], command),
-        "",
-    ]
+    lines += failed_runs_block(data.failed)
+    lines += figures_and_tables(
+        {
+            "Error against N": "fig_convergence_error_vs_n.png",
+            "Error against spacing": "fig_convergence_error_vs_spacing.png",
+        },
+        ["convergence_errors.csv", "convergence_orders.csv"],
+        command,
+    )
     return "\n".join(lines)

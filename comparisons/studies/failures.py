@@ -69,6 +69,14 @@ def failure_lines(failed: dict[str, Path]) -> list[str]:
     return lines
 
 
+def failed_runs_block(failed: dict[str, Path], heading: str = "Runs that failed:") -> list[str]:
+    """A section's list of failed runs with their error texts under `heading` (nothing when
+    every run finished)."""
+    if not failed:
+        return []
+    return ["", heading, "", *failure_lines(failed)]
+
+
 def failed_records_block(failed: dict[str, Any]) -> list[str]:
     """A section's list of failed runs by their records (nothing when every run finished)."""
     if not failed:

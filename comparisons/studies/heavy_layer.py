@@ -29,11 +29,17 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from comparisons.plots import new_figure, save_figure, style_unit_panel
-from comparisons.store import RunSpec, RunStore
+from comparisons.plots import (
+    field_panels,
+    grid_field_image,
+    new_figure,
+    save_figure,
+    style_unit_panel,
+)
+from comparisons.store import RunSpec
 from comparisons.studies.common import (
     StudyResult,
-    execute_specs,
+    StudySettings,
     mps_spec,
     read_results,
     study_scene,
@@ -174,13 +180,7 @@ def figure_snapshots(
         columns += [("MPS T", mps, "T"), ("MPS C", mps, "C")]
     if fipy is not None:
         columns += [("FiPy T", fipy, "T"), ("FiPy C", fipy, "C")]
-    fig, axes = new_figure(
-        len(times),
-        len(columns),
-        figsize=(2.4 * len(columns) + 1.2, 2.4 * len(times) + 0.6),
-        constrained_layout=True,
-        squeeze=False,
-    )
+    fig, axes = field_panels(len(times), len(columns), 2.4, 1.2)
     images = {}
     for row, t in enumerate(times):
         for col, (title, ds, name) in enumerate(columns):
@@ -199,22 +199,8 @@ def figure_snapshots(
                     vmax=1.0,
                 )
             else:
-                images[name] = ax.pcolormesh(
-                    ds["x"].values,
-                    ds["y"].values,
-                    ds[name].values[k],
-                    cmap=cmap,
-                    vmin=0.0,
-                    vmax=1.0,
-                    shading="nearest",
-                )
-            style_unit_panel(
-                ax,
-                f"{title}, t = {ds['time'].values[k]:.3g}",
-                bottom=row == len(times) - 1,
-                left=col == 0,
-                size=8,
-            )
+                images[name] = grid_field_image(ax, ds, name, k, cmap)
+            style_unit_panel(axes, row, col, f"{title}, t = {ds['time'].values[k]:.3g}", size=8)
     for name, label in (("T", "T (nondimensional)"), ("C", "C (heavy fraction)")):
         if name in images:
             fig.colorbar(images[name], ax=axes, shrink=0.5, label=label)
@@ -224,18 +210,11 @@ def figure_snapshots(
 # --------------------------------------------------------------------------- the study
 
 
-def run_study(
-    *,
-    quick: bool = False,
-    scheduler: str | None = None,
-    progress: bool = True,
-    out_dir: Path = Path("reports"),
-    store: RunStore | None = None,
-) -> StudyResult:
-    p = plan(quick)
-    store, command = study_start("mpsbench study heavy_layer", quick, out_dir, store)
-    specs = study_specs(p)
-    runs, failed_paths = read_results(execute_specs(specs, store, scheduler, progress))
+def run_study(settings: StudySettings) -> StudyResult:
+    study = study_start("mpsbench study heavy_layer", settings)
+    command, out_dir = study.command, settings.out_dir
+    p = plan(settings.quick)
+    runs, failed_paths = read_results(study.execute_specs(study_specs(p)))
     failed = {label: str(path) for label, path in failed_paths.items()}
 
     series = {

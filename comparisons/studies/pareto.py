@@ -14,7 +14,6 @@ answer is extrapolated from the fitted order and a fitted wall-time law
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,21 +21,20 @@ from typing import Any
 import numpy as np
 
 from comparisons.plots import new_figure, save_figure
-from comparisons.store import RunStore
 from comparisons.studies import convergence as conv
 from comparisons.studies.common import (
     StudyError,
     StudyResult,
+    StudySettings,
+    figures_and_tables,
     format_counts,
     grid_run,
     mps_run,
     study_scene,
     study_start,
-    tables_line,
-    timing_note,
     write_csv,
 )
-from comparisons.studies.failures import failure_lines
+from comparisons.studies.failures import failed_runs_block
 from comparisons.studies.measures import FLOOR_MARGIN, METHOD, fit_order
 from comparisons.studies.method_variants import variants_named
 from mps.options import PPE_SOURCES
@@ -202,17 +200,10 @@ def figure_pareto(
     return save_figure(fig, out, "Run time against error, hot_blob.", command, axis=ax)
 
 
-def run_study(
-    *,
-    quick: bool = False,
-    scheduler: str | None = None,
-    progress: bool = True,
-    out_dir: Path = Path("reports"),
-    store: RunStore | None = None,
-) -> StudyResult:
-    started = time.perf_counter()
+def run_study(settings: StudySettings) -> StudyResult:
+    study = study_start("mpsbench study pareto", settings)
+    command, out_dir, quick = study.command, settings.out_dir, settings.quick
     p = conv.plan(quick)
-    store, command = study_start("mpsbench study pareto", quick, out_dir, store)
     scene = study_scene(p.output_step)
     runs = conv.convergence_runs(p, scene)
     if not any(r.solver == "fipy" and r.grid == FIPY_GRID for r in runs):
@@ -220,7 +211,7 @@ def run_study(
     for n in variant_counts(quick):
         for v in variants(quick):
             runs.append(mps_run(scene, n, "lattice", v.name, **v.changes))
-    data = conv.collect(runs, p, store, scheduler, progress)
+    data = conv.collect(runs, p, study)
     rows = [r for r in data.rows if abs(r["time"] - ANSWER_TIME) < 1e-12]
     front = pareto_front([r["wall_time"] for r in rows], [r["rms_T"] for r in rows])
     target_row = next(
@@ -237,7 +228,7 @@ def run_study(
     front_table = write_csv(out_dir / "pareto_front.csv", [rows[i] for i in front])
     run_seconds = sum(r["wall_time"] for r in rows if math.isfinite(r["wall_time"]))
     markdown = _markdown(rows, front, result, data, command, quick)
-    markdown += timing_note(started, run_seconds)
+    markdown += study.timing_note(run_seconds)
     numbers = {"front": [rows[i]["run"] for i in front], "answer": result}
     return StudyResult("pareto", markdown, [figure], [table, front_table], numbers)
 
@@ -325,13 +316,10 @@ def _markdown(
             f"| {r['run']} | {r['wall_time']:.1f} | {r['rms_T']:.2e} | "
             f"{'yes' if i in front else ''} |"
         )
-    if data.failed:
-        lines += ["", "Runs that failed:", "", *failure_lines(data.failed)]
-    lines += [
-        "",
-        "![Run time against error](fig_pareto.png)",
-        "",
-        tables_line(["pareto_runs.csv", "pareto_front.csv"], command),
-        "",
-    ]
+    lines += failed_runs_block(data.failed)
+    lines += figures_and_tables(
+        {"Run time against error": "fig_pareto.png"},
+        ["pareto_runs.csv", "pareto_front.csv"],
+        command,
+    )
     return "\n".join(lines)

@@ -22,7 +22,6 @@ precedes any step, are NaN by construction and not counted).
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,15 +31,14 @@ import xarray as xr
 from matplotlib.lines import Line2D
 
 from comparisons.plots import new_figure, save_figure
-from comparisons.store import RunStore
 from comparisons.studies.common import (
     FULL_LEVELS,
     OUTPUT_STEP,
     QUICK_LEVELS,
     StudyResult,
     StudyRun,
-    converged_reference,
-    execute,
+    StudySettings,
+    figures_and_tables,
     format_number,
     grid_run,
     mps_run,
@@ -48,8 +46,6 @@ from comparisons.studies.common import (
     run_wall_time,
     study_scene,
     study_start,
-    tables_line,
-    timing_note,
     unique_runs,
     write_csv,
 )
@@ -283,24 +279,17 @@ def _end_error(run: xr.Dataset, reference: xr.Dataset, converged: bool) -> tuple
     return float(mm["rms_T"].values[-1]), f"projection {reference['x'].size}"
 
 
-def run_study(
-    *,
-    quick: bool = False,
-    scheduler: str | None = None,
-    progress: bool = True,
-    out_dir: Path = Path("reports"),
-    store: RunStore | None = None,
-) -> StudyResult:
-    started = time.perf_counter()
-    p = plan(quick)
-    store, command = study_start("mpsbench study stability", quick, out_dir, store)
+def run_study(settings: StudySettings) -> StudyResult:
+    study = study_start("mpsbench study stability", settings)
+    command, out_dir = study.command, settings.out_dir
+    p = plan(settings.quick)
     stress = stress_runs(p)
     grid_refs = {s.reference.label: s.reference for s in stress if s.reference}
     bar_run = mps_run(study_scene(OUTPUT_STEP), BAR_PARTICLES, "lattice")
     all_runs = [s.run for s in stress] + list(grid_refs.values()) + [bar_run]
-    paths = execute(unique_runs(all_runs), store, scheduler, progress)
-    levels = QUICK_LEVELS if quick else FULL_LEVELS
-    converged = load_converged_reference(converged_reference(levels, store.root, progress))
+    paths = study.execute(unique_runs(all_runs))
+    levels = QUICK_LEVELS if settings.quick else FULL_LEVELS
+    converged = load_converged_reference(study.converged_reference(levels))
 
     # The accuracy bar per N: the default-option run's error on the converged reference.
     datasets, failed = read_results(paths)
@@ -358,7 +347,7 @@ def run_study(
         float(r["wall_time"]) for r in rows if isinstance(r.get("wall_time"), (int, float))
     )
     markdown = _markdown(rows, bar_run.label, bar_error, p, command)
-    markdown += timing_note(started, run_seconds)
+    markdown += study.timing_note(run_seconds)
     numbers = {
         "accuracy_bar": threshold,
         "outcomes": {r["run"]: r["outcome"] for r in rows},
@@ -504,10 +493,8 @@ def _markdown(
     lines += [
         "",
         "Outcomes: " + ", ".join(f"{o}: {c}" for o, c in counts.items()) + ".",
-        "",
-        "![Stability maps](fig_stability_maps.png)",
-        "",
-        tables_line(["stability_runs.csv"], command),
-        "",
     ]
+    lines += figures_and_tables(
+        {"Stability maps": "fig_stability_maps.png"}, ["stability_runs.csv"], command
+    )
     return "\n".join(lines)

@@ -32,14 +32,14 @@ from typing import Any
 import xarray as xr
 
 from comparisons.executor import is_failure
-from comparisons.store import RunStore
 from comparisons.studies.common import (
     FULL_LEVELS,
     OUTPUT_STEP,
     QUICK_LEVELS,
+    StartedStudy,
     StudyResult,
-    converged_reference,
-    execute,
+    StudySettings,
+    figures_and_tables,
     format_counts,
     format_number,
     format_order,
@@ -47,12 +47,10 @@ from comparisons.studies.common import (
     read_results,
     study_scene,
     study_start,
-    tables_line,
-    timing_note,
     unique_runs,
     write_csv,
 )
-from comparisons.studies.failures import failure_lines
+from comparisons.studies.failures import failed_runs_block
 from comparisons.studies.measures import (
     AT_PARTICLES,
     ERROR_TIMES,
@@ -153,8 +151,8 @@ class VariantsData:
     reference_error: dict[float, float]
 
 
-def _reference(p: VariantsPlan, store: RunStore, progress: bool) -> xr.Dataset:
-    path = p.reference_path or converged_reference(p.converged_levels, store.root, progress)
+def _reference(p: VariantsPlan, study: StartedStudy) -> xr.Dataset:
+    path = p.reference_path or study.converged_reference(p.converged_levels)
     return load_converged_reference(path)
 
 
@@ -163,30 +161,24 @@ def _measure(
     scene: Scene,
     variants: list[MethodVariant],
     reference: xr.Dataset,
-    store: RunStore,
-    scheduler: str | None,
-    progress: bool,
+    study: StartedStudy,
 ) -> tuple[list[VariantRun], dict[str, Path], dict[str, xr.Dataset], list[dict[str, Any]]]:
     vruns = variant_runs(p, scene, variants)
-    paths = execute(unique_runs(vr.run for vr in vruns), store, scheduler, progress)
+    paths = study.execute(unique_runs(vr.run for vr in vruns))
     datasets, _ = read_results(paths)
     return vruns, paths, datasets, run_rows(vruns, paths, datasets, reference, p.error_times)
 
 
-def collect(
-    p: VariantsPlan, store: RunStore, scheduler: str | None, progress: bool
-) -> VariantsData:
+def collect(p: VariantsPlan, study: StartedStudy) -> VariantsData:
     scene = p.scene or study_scene(p.output_step)
-    reference = _reference(p, store, progress)
+    reference = _reference(p, study)
     times = p.error_times
     if p.variants is None:
         singles, unavailable = available_variants(SINGLE_VARIANTS + COMBINED_VARIANTS)
     else:
         singles, unavailable = available_variants(p.variants)
     variants = [SEED, *singles]
-    vruns, paths, datasets, rows = _measure(
-        p, scene, variants, reference, store, scheduler, progress
-    )
+    vruns, paths, datasets, rows = _measure(p, scene, variants, reference, study)
     orders = variant_orders(rows, times)
     differences = pair_differences(vruns, datasets, reference, times)
     summary = summary_rows(variants, rows, differences, orders, times)
@@ -197,9 +189,7 @@ def collect(
             note += " (already run as a fixed combination)"
             combo = None
         if combo is not None:
-            more, more_paths, more_data, more_rows = _measure(
-                p, scene, [combo], reference, store, scheduler, progress
-            )
+            more, more_paths, more_data, more_rows = _measure(p, scene, [combo], reference, study)
             variants.append(combo)
             vruns += more
             paths.update(more_paths)
@@ -225,20 +215,12 @@ def collect(
     )
 
 
-def run_study(
-    *,
-    quick: bool = False,
-    scheduler: str | None = None,
-    progress: bool = True,
-    out_dir: Path = Path("reports"),
-    store: RunStore | None = None,
-    plan_override: VariantsPlan | None = None,
-) -> StudyResult:
+def run_study(settings: StudySettings, plan_override: VariantsPlan | None = None) -> StudyResult:
     """The variants study (see the module docstring); `plan_override` is for tests."""
-    started = time.perf_counter()
-    p = plan_override or plan(quick)
-    store, command = study_start("mpsbench study variants", quick, out_dir, store)
-    data = collect(p, store, scheduler, progress)
+    study = study_start("mpsbench study variants", settings)
+    command, out_dir = study.command, settings.out_dir
+    p = plan_override or plan(settings.quick)
+    data = collect(p, study)
     a_name, a_note = arrangement_of_a(p.pair_particles)
     figure = figure_variants(
         data.rows,
@@ -259,9 +241,9 @@ def run_study(
         for r in unique.values()
         if r["completed"] and math.isfinite(r["cpu_per_step"])
     )
-    elapsed = time.perf_counter() - started
+    elapsed = time.perf_counter() - study.started
     markdown = _markdown(data, a_name, a_note, command, len(p.jitter_counts) == 2)
-    markdown += timing_note(started, sum(seen.values()))
+    markdown += study.timing_note(sum(seen.values()))
     markdown += (
         f"The completed runs' stepping took {cpu:.0f} CPU seconds in all (phase process "
         "times), a measure of the set's cost that does not depend on the machine's load.\n"
@@ -391,22 +373,13 @@ def _markdown(data: VariantsData, a_name: str, a_note: str, command: str, two_po
                 + " | ".join(cells_at)
                 + f" | {format_fit(entry.get('fit_at_particles'))} |"
             )
-    if data.failed:
-        lines += ["", "Runs that did not complete:", "", *failure_lines(data.failed)]
-    lines += [
-        "",
-        "![MPS variants](fig_variants.png)",
-        "",
-        tables_line(
-            ["variants_runs.csv", "variants_summary.csv"],
-            command,
-            {
-                "variants_runs.csv": "(one row per run and time, with per-phase wall seconds per "
-                "step)"
-            },
-        ),
-        "",
-    ]
+    lines += failed_runs_block(data.failed, "Runs that did not complete:")
+    lines += figures_and_tables(
+        {"MPS variants": "fig_variants.png"},
+        ["variants_runs.csv", "variants_summary.csv"],
+        command,
+        {"variants_runs.csv": "(one row per run and time, with per-phase wall seconds per step)"},
+    )
     return "\n".join(lines)
 
 

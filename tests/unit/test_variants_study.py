@@ -324,9 +324,10 @@ def test_a_tiny_study_runs_end_to_end(tmp_path):
         variants=tuple(singles[:1]),
         combine=False,
     )
-    result = va.run_study(
-        progress=False, out_dir=tmp_path / "out", store=RunStore(tmp_path), plan_override=p
+    settings = common.StudySettings(
+        progress=False, out_dir=tmp_path / "out", store=RunStore(tmp_path)
     )
+    result = va.run_study(settings, plan_override=p)
     assert result.markdown.startswith("## MPS variants")
     summary = result.numbers["summary"]
     assert len(summary) == 1 + len(singles[:1])
