@@ -282,35 +282,9 @@ class Stepper:
         return g.sign_T * (hood.mirror @ T) + g.offset_T
 
     # ------------------------------------------------------------------ diffusion
-    def diffuse(
-        self,
-        hood: Neighbourhood,
-        phi: np.ndarray,
-        ghost_sign: np.ndarray,
-        ghost_offset: np.ndarray,
-        diffusivity: float,
-        dt: float,
-        method: str,
-        source: np.ndarray | None,
-        phase: str,
-        scale: float = 0.0,
-        guess: np.ndarray | None = None,
-    ) -> np.ndarray:
-        """phi + dt (diffusivity lap phi + source): see mps.diffusion.diffuse."""
-        return diffusion.diffuse(
-            self,
-            hood,
-            phi,
-            ghost_sign,
-            ghost_offset,
-            diffusivity,
-            dt,
-            method,
-            source,
-            phase,
-            scale=scale,
-            guess=guess,
-        )
+    # The diffusion step (mps.diffusion.diffuse) as a method: the stepper is its first
+    # argument, so that it reads the stepper's options, timer and Laplacian from there.
+    diffuse = diffusion.diffuse
 
     def carried_state(self) -> tuple[dict[str, np.ndarray], dict[str, float | int]]:
         """What the next step depends on besides the State: the pressure solver's history
