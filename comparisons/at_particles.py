@@ -17,8 +17,8 @@ import xarray as xr
 from scipy.interpolate import RectBivariateSpline
 
 from comparisons.interpolate import time_index
-from comparisons.metrics import MetricError, uniform_cells
-from comparisons.mismatch import common_times
+from comparisons.metrics import MetricError, cell_field, uniform_cells
+from comparisons.mismatch import comparison_times
 from mps.io import KIND_FLUID, scene_of
 from mps.scene import INSULATED
 
@@ -73,13 +73,7 @@ def wall_aware_sampler(
     wall are interpolated, not clipped to the last centre (clipping would cost about
     |grad T| h / 2 there) nor extrapolated. Returns f(px, py) -> values at the points.
     """
-    values = np.asarray(values, dtype=np.float64)
-    x = np.asarray(x, dtype=np.float64)
-    y = np.asarray(y, dtype=np.float64)
-    if values.shape != (y.size, x.size):
-        raise MetricError(
-            f"reference: shape {values.shape}; must be (ny, nx) = ({y.size}, {x.size})"
-        )
+    values, x, y = cell_field(values, x, y, "reference")
     walls = dict(scene.walls)
     padded = _wall_ghosts(values, 1, walls["left"].temperature, walls["right"].temperature, layers)
     padded = _wall_ghosts(padded, 0, walls["bottom"].temperature, walls["top"].temperature, layers)
@@ -131,11 +125,7 @@ def error_at_particles(
         raise MetricError(
             f"reference: layout = {reference.attrs.get('layout')!r}; must be a grid run"
         )
-    if times is None:
-        times = common_times(run, reference)
-    times = np.asarray(times, dtype=np.float64)
-    if times.size == 0:
-        raise MetricError("run, reference: no common output times")
+    times = comparison_times(run, reference, times, "run, reference")
     scene = scene_of(reference)
     rx, ry = reference["x"].values, reference["y"].values
     fluid = run["kind"].values == KIND_FLUID

@@ -132,34 +132,21 @@ def measure_steps(n: int, steps: int, warmup: int = 2) -> dict[str, float]:
     return row
 
 
+def _probe_seconds(env: dict[str, str]) -> float:
+    """Seconds of import + first two steps at N = 400 in a subprocess with environment `env`."""
+    result = subprocess.run(
+        [sys.executable, "-c", COMPILE_PROBE], env=env, check=True, capture_output=True, text=True
+    )
+    return float(result.stdout.split()[-1])
+
+
 def compile_times() -> tuple[float, float]:
     """(cold, cached) seconds for import + first two steps at N = 400, each in a subprocess."""
-    env = dict(os.environ)
     with tempfile.TemporaryDirectory() as empty:
-        env["NUMBA_CACHE_DIR"] = empty
-        cold = float(
-            subprocess.run(
-                [sys.executable, "-c", COMPILE_PROBE],
-                env=env,
-                check=True,
-                capture_output=True,
-                text=True,
-            ).stdout.split()[-1]
-        )
+        cold = _probe_seconds(dict(os.environ, NUMBA_CACHE_DIR=empty))
     env = dict(os.environ)
-    subprocess.run(
-        [sys.executable, "-c", COMPILE_PROBE], env=env, check=True, capture_output=True
-    )  # make sure the cache is filled
-    cached = float(
-        subprocess.run(
-            [sys.executable, "-c", COMPILE_PROBE],
-            env=env,
-            check=True,
-            capture_output=True,
-            text=True,
-        ).stdout.split()[-1]
-    )
-    return cold, cached
+    _probe_seconds(env)  # make sure the cache is filled
+    return cold, _probe_seconds(env)
 
 
 def full_run(n: int = 2500) -> dict[str, float]:

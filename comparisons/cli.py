@@ -262,6 +262,17 @@ def cmd_bench(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- parser
 
 
+def _add_scene_overrides(parser: argparse.ArgumentParser) -> None:
+    """--set KEY=VALUE, repeatable: changes to the scene a command works on."""
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scene key, e.g. physics.Ra=1e4 (repeatable)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="mpsbench",
@@ -274,25 +285,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("show", help="print a scene's resolved TOML")
     p.add_argument("scene", help="built-in scene name or path to a scene TOML")
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scene key, e.g. physics.Ra=1e4 (repeatable)",
-    )
+    _add_scene_overrides(p)
     p.set_defaults(func=cmd_show)
 
     p = sub.add_parser("run", help="run one scene with one solver")
     p.add_argument("scene", help="built-in scene name or path to a scene TOML")
     p.add_argument("--solver", choices=SOLVERS, default="mps")
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scene key, e.g. physics.Ra=1e4 (repeatable)",
-    )
+    _add_scene_overrides(p)
     p.add_argument("--out", help="run file to write (default runs/SCENE-SOLVER-RES.nc)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--grid", help="grid solvers: N cells per unit length, or NXxNY")

@@ -39,6 +39,17 @@ def uniform_cells(x: np.ndarray) -> tuple[float, float]:
     return float(x[0]) - 0.5 * d, d
 
 
+def cell_field(values: Any, x: Any, y: Any, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A cell-centred field (ny, nx) and its cell centres x, y, as float64 arrays; a
+    MetricError naming the field `name` when its shape is not (ny, nx)."""
+    values = np.asarray(values, dtype=np.float64)
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if values.shape != (y.size, x.size):
+        raise MetricError(f"{name}: shape {values.shape}; must be (ny, nx) = ({y.size}, {x.size})")
+    return values, x, y
+
+
 # --------------------------------------------------------------------------- point sets
 
 

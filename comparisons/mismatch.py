@@ -24,7 +24,7 @@ from comparisons.interpolate import (
     particle_spacing,
     time_index,
 )
-from comparisons.metrics import MetricError, uniform_cells
+from comparisons.metrics import MetricError, cell_field, uniform_cells
 from mps.io import KIND_FLUID, scene_of
 
 # --------------------------------------------------------------------------- differences
@@ -70,15 +70,9 @@ def reference_on_grid(
     Otherwise: bilinear interpolation between reference cell centres (linear
     extrapolation in the half cell next to each wall).
     """
-    ref_x = np.asarray(ref_x, dtype=np.float64)
-    ref_y = np.asarray(ref_y, dtype=np.float64)
+    reference, ref_x, ref_y = cell_field(reference, ref_x, ref_y, "reference")
     x = np.asarray(x, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
-    reference = np.asarray(reference, dtype=np.float64)
-    if reference.shape != (ref_y.size, ref_x.size):
-        raise MetricError(
-            f"reference: shape {reference.shape}; must be (ny, nx) = ({ref_y.size}, {ref_x.size})"
-        )
     if (
         ref_x.size == x.size
         and ref_y.size == y.size
@@ -168,6 +162,18 @@ def common_times(a: xr.Dataset, b: xr.Dataset) -> np.ndarray:
     return np.asarray(keep, dtype=np.float64)
 
 
+def comparison_times(
+    run: xr.Dataset, reference: xr.Dataset, times: Sequence[float] | None, names: str
+) -> np.ndarray:
+    """The times to compare two runs at: `times`, by default the output times both have; a
+    MetricError naming the two runs (`names`) when there are none."""
+    times = common_times(run, reference) if times is None else times
+    times = np.asarray(times, dtype=np.float64)
+    if times.size == 0:
+        raise MetricError(f"{names}: no common output times")
+    return times
+
+
 def mismatch_over_time(
     particle_ds: xr.Dataset,
     reference_ds: xr.Dataset,
@@ -187,11 +193,7 @@ def mismatch_over_time(
     and ``rms_T_resolved`` / ``max_T_resolved`` say, per time, whether it is above.
     The floor is that of T fields; for speed no analytic floor is measured.
     """
-    if times is None:
-        times = common_times(particle_ds, reference_ds)
-    times = np.asarray(times, dtype=np.float64)
-    if times.size == 0:
-        raise MetricError("particle_ds, reference_ds: no common output times")
+    times = comparison_times(particle_ds, reference_ds, times, "particle_ds, reference_ds")
     scene = scene_of(reference_ds)
     if grid_n is None:
         gx, gy = reference_ds["x"].values, reference_ds["y"].values

@@ -22,12 +22,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import xarray as xr
 
 from comparisons.solvers import code_entry_modules, solver_names
 from mps import provenance
-from mps.io import atomic_write_text, read_run
+from mps.io import atomic_write_text, json_default, read_run
 from mps.scene import Scene, loads_scene
 
 DEFAULT_ROOT = Path(__file__).resolve().parent.parent / "runs"
@@ -45,23 +44,11 @@ class MissingRunError(LookupError):
     """The store holds no valid run file for a specification."""
 
 
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.floating):
-        return float(value)
-    if isinstance(value, (tuple, np.ndarray)):
-        return list(value)
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"{value!r} of type {type(value).__name__} is not JSON-serialisable")
-
-
 def options_json(options: Mapping[str, Any]) -> str:
     """The options as canonical JSON (sorted keys, compact)."""
     try:
         return json.dumps(
-            dict(options), sort_keys=True, separators=(",", ":"), default=_json_default
+            dict(options), sort_keys=True, separators=(",", ":"), default=json_default
         )
     except (TypeError, ValueError) as exc:
         raise RunSpecError(f"options = {options!r}: must be JSON-serialisable ({exc})") from None
@@ -285,5 +272,5 @@ def write_failure_record(
         **extra,
     }
     target = failure_path(path)
-    atomic_write_text(target, json.dumps(record, indent=2, default=_json_default) + "\n")
+    atomic_write_text(target, json.dumps(record, indent=2, default=json_default) + "\n")
     return target

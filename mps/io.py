@@ -79,7 +79,7 @@ def _common_attrs(
         "solver": solver,
         "scene_name": scene.name,
         "scene": scene.to_toml(),
-        "options": json.dumps(dict(options), sort_keys=True, default=_json_default),
+        "options": json.dumps(dict(options), sort_keys=True, default=json_default),
         "units": "nondimensional: length L, time L^2/kappa, velocity kappa/L",
         "Conventions": "CF-1.8",
     }
@@ -91,16 +91,57 @@ def _common_attrs(
     return attrs
 
 
-def _json_default(value: Any) -> Any:
-    if isinstance(value, (np.integer,)):
+def json_default(value: Any) -> Any:
+    """`json.dumps`'s `default` for what run options and failure records hold beside plain
+    JSON: numpy scalars and arrays, tuples and paths; a TypeError naming anything else."""
+    if isinstance(value, np.integer):
         return int(value)
-    if isinstance(value, (np.floating,)):
+    if isinstance(value, np.floating):
         return float(value)
     if isinstance(value, (tuple, np.ndarray)):
         return list(value)
     if isinstance(value, Path):
         return str(value)
-    raise TypeError(f"cannot record option value {value!r}")
+    raise TypeError(f"{value!r} of type {type(value).__name__} is not JSON-serialisable")
+
+
+def _field_vars(dims: tuple[str, ...], fields: Mapping[str, np.ndarray]) -> dict[str, Any]:
+    """The run's fields as variables over (time, *dims)."""
+    return {
+        name: xr.Variable(
+            ("time", *dims),
+            np.asarray(values),
+            {"units": FIELD_UNITS, "long_name": FIELD_LONG_NAMES.get(name, name)},
+        )
+        for name, values in fields.items()
+    }
+
+
+def _run_dataset(
+    layout: str,
+    data_vars: dict[str, Any],
+    times: np.ndarray,
+    space: dict[str, Any],
+    t_diag: np.ndarray,
+    diagnostics: Mapping[str, np.ndarray],
+    attrs: dict[str, Any],
+) -> xr.Dataset:
+    """What every run file has around its fields: the diagnostics over t_diag, the output
+    times, the coordinates in `space` (a grid's x and y), the attributes and the layout."""
+    times = np.asarray(times, dtype=np.float64)
+    t_diag = np.asarray(t_diag, dtype=np.float64)
+    data_vars.update(_diagnostics_vars(t_diag, diagnostics))
+    ds = xr.Dataset(
+        data_vars,
+        coords={
+            "time": ("time", times, {"units": FIELD_UNITS, "long_name": "time (L^2/kappa)"}),
+            **space,
+            "t_diag": ("t_diag", t_diag, {"units": FIELD_UNITS}),
+        },
+        attrs=attrs,
+    )
+    ds.attrs["layout"] = layout
+    return ds
 
 
 def particle_dataset(
@@ -117,16 +158,7 @@ def particle_dataset(
     extra_attrs: Mapping[str, Any] | None = None,
 ) -> xr.Dataset:
     """Assemble a particle run. ``fields[name]`` has shape (time, particle)."""
-    times = np.asarray(times, dtype=np.float64)
-    t_diag = np.asarray(t_diag, dtype=np.float64)
-    data_vars: dict[str, Any] = {}
-    for name, values in fields.items():
-        values = np.asarray(values)
-        data_vars[name] = xr.Variable(
-            ("time", "particle"),
-            values,
-            {"units": FIELD_UNITS, "long_name": FIELD_LONG_NAMES.get(name, name)},
-        )
+    data_vars = _field_vars(("particle",), fields)
     data_vars["kind"] = xr.Variable(
         ("particle",),
         np.asarray(kind, dtype=np.int8),
@@ -136,17 +168,8 @@ def particle_dataset(
             "long_name": "particle kind",
         },
     )
-    data_vars.update(_diagnostics_vars(t_diag, diagnostics))
-    ds = xr.Dataset(
-        data_vars,
-        coords={
-            "time": ("time", times, {"units": FIELD_UNITS, "long_name": "time (L^2/kappa)"}),
-            "t_diag": ("t_diag", t_diag, {"units": FIELD_UNITS}),
-        },
-        attrs=_common_attrs(scene, solver, options, timings, extra_attrs),
-    )
-    ds.attrs["layout"] = "particles"
-    return ds
+    attrs = _common_attrs(scene, solver, options, timings, extra_attrs)
+    return _run_dataset("particles", data_vars, times, {}, t_diag, diagnostics, attrs)
 
 
 def grid_dataset(
@@ -164,28 +187,14 @@ def grid_dataset(
     extra_attrs: Mapping[str, Any] | None = None,
 ) -> xr.Dataset:
     """Assemble a grid run. ``fields[name]`` has shape (time, y, x) at cell centres."""
-    times = np.asarray(times, dtype=np.float64)
-    t_diag = np.asarray(t_diag, dtype=np.float64)
-    data_vars: dict[str, Any] = {}
-    for name, values in fields.items():
-        data_vars[name] = xr.Variable(
-            ("time", "y", "x"),
-            np.asarray(values),
-            {"units": FIELD_UNITS, "long_name": FIELD_LONG_NAMES.get(name, name)},
-        )
-    data_vars.update(_diagnostics_vars(t_diag, diagnostics))
-    ds = xr.Dataset(
-        data_vars,
-        coords={
-            "time": ("time", times, {"units": FIELD_UNITS, "long_name": "time (L^2/kappa)"}),
-            "x": ("x", np.asarray(x, dtype=np.float64), {"units": FIELD_UNITS}),
-            "y": ("y", np.asarray(y, dtype=np.float64), {"units": FIELD_UNITS}),
-            "t_diag": ("t_diag", t_diag, {"units": FIELD_UNITS}),
-        },
-        attrs=_common_attrs(scene, solver, options, timings, extra_attrs),
+    space = {
+        "x": ("x", np.asarray(x, dtype=np.float64), {"units": FIELD_UNITS}),
+        "y": ("y", np.asarray(y, dtype=np.float64), {"units": FIELD_UNITS}),
+    }
+    attrs = _common_attrs(scene, solver, options, timings, extra_attrs)
+    return _run_dataset(
+        "grid", _field_vars(("y", "x"), fields), times, space, t_diag, diagnostics, attrs
     )
-    ds.attrs["layout"] = "grid"
-    return ds
 
 
 def write_run(ds: xr.Dataset, path: str | Path) -> Path:

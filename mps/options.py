@@ -11,12 +11,13 @@ domain, does an arrangement file fit) are in `mps.arrangements.resolve`.
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from mps.scene_schema import finite_number
 
 ARRANGEMENTS = ("lattice", "hex", "jitter", "relaxed")
 IMPLICIT_EXPLICIT = ("implicit", "explicit")
@@ -65,11 +66,7 @@ def _err(key: str, value: Any, allowed: str) -> OptionsError:
 
 
 def _number(key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise _err(key, value, "must be a number")
-    if not math.isfinite(value):
-        raise _err(key, value, "must be finite")
-    return float(value)
+    return finite_number(key, value, _err)
 
 
 def _integer(key: str, value: Any, least: int) -> int:

@@ -6,6 +6,7 @@ Every error names the key, the value and what is allowed.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -43,12 +44,17 @@ def scene_error(key: str, value: Any, allowed: str) -> SceneError:
     return SceneError(f"{key} = {value!r}: {allowed}")
 
 
-def finite_number(key: str, value: Any) -> float:
+def finite_number(
+    key: str, value: Any, error: Callable[[str, Any, str], Exception] = scene_error
+) -> float:
+    """`value` as a float if it is a finite number (a bool is not); else the exception
+    `error(key, value, what is allowed)` (a SceneError unless, as for the MPS options,
+    another is given)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise scene_error(key, value, "must be a number")
+        raise error(key, value, "must be a number")
     value = float(value)
     if not math.isfinite(value):
-        raise scene_error(key, value, "must be finite")
+        raise error(key, value, "must be finite")
     return value
 
 

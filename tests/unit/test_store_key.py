@@ -142,20 +142,19 @@ def test_moving_a_file_nothing_in_the_closures_imports_keeps_the_keys(tree):
     assert keys(tree) == before
 
 
-def test_a_kernel_edit_changes_the_mps_key_only(tree):
+@pytest.mark.parametrize(
+    "edited, changed, kept",
+    [
+        ("mps/kernels/operators.py", "mps", "projection"),
+        ("reference/projection/mac_kernels.py", "projection", "mps"),
+    ],
+)
+def test_a_solver_kernel_edit_changes_that_solvers_key_only(tree, edited, changed, kept):
     before = keys(tree)
-    change_one_character(tree / "mps" / "kernels" / "operators.py")
+    change_one_character(tree / edited)
     after = keys(tree)
-    assert after["mps"] != before["mps"]
-    assert after["projection"] == before["projection"]
-
-
-def test_a_projection_edit_changes_the_projection_key_only(tree):
-    before = keys(tree)
-    change_one_character(tree / "reference" / "projection" / "mac_kernels.py")
-    after = keys(tree)
-    assert after["projection"] != before["projection"]
-    assert after["mps"] == before["mps"]
+    assert after[changed] != before[changed]
+    assert after[kept] == before[kept]
 
 
 def test_a_shared_module_edit_changes_both_keys(tree):
