@@ -44,6 +44,7 @@ def failure_details(record: dict[str, Any]) -> dict[str, Any]:
         return {
             "outcome": "stopped by safety checks",
             "reason": stop["reason"],
+            "cause": stop["cause"],
             "step": stop["step"],
             "stop_time": stop["time"],
             "error_text": error,

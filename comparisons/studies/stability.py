@@ -5,13 +5,19 @@ number, Ra, Pr, the initial disorder (jitter amplitude), the MPS method variants
 (those mps.options accepts; comparisons.studies.method_variants), and in the full
 set a long `benard` run to t = 1. Each run's outcome is one of
 
-- "stable, accurate": ran to its end, no drift, error below the threshold;
-- "stable, inaccurate": ran to its end, no drift, error above the threshold;
-- "stable, drifting": ran to its end, but the number-density deviation (or,
-  for a run expected to settle, the kinetic energy) grows (DRIFT rules below);
-- "stopped by safety checks": `mps.run.SimulationBlowup`, with reason, step, time
+- "within tolerance": ran to its end, no drift, RMS error of T at most the tolerance;
+- "completed, outside tolerance": ran to its end, no drift, error above the tolerance;
+- "drifting": ran to its end, but the number-density deviation (or, for a run
+  expected to settle, the kinetic energy) grows (DRIFT rules below);
+- "stopped: <cause>": a solver's safety checks stopped it (`mps.driver.RunStopped`:
+  non_finite, left_box, dt_collapse, ...), with reason, step, time
   (`comparisons.studies.failures`);
 - "failed": any other error (its text is reported).
+
+The tolerance is absolute, the same number for every run: the RMS error of T of the
+coarsest grid reference a user would accept (TOLERANCE_SOLVER at TOLERANCE_GRID cells on
+the unit square) on hot_blob at its end time against the converged reference, measured in
+the same study run.
 
 Every run file (and every last-good state a stopped run left) is checked for
 non-finite values and fluid particles outside the box (`file_problems`; the
@@ -50,26 +56,26 @@ from comparisons.studies.common import (
     write_csv,
 )
 from comparisons.studies.failures import failure_details, failure_record
-from comparisons.studies.measures import ERROR_TIMES, METHOD, particle_errors
+from comparisons.studies.measures import ERROR_TIMES, METHOD, grid_error, particle_errors
 from comparisons.studies.method_variants import variants_named
 from mps.io import KIND_FLUID, read_run, scene_of
 from mps.scene import Scene, load_scene
 from reference.converged import load_converged_reference
 
-OUTCOMES = (
-    "stable, accurate",
-    "stable, inaccurate",
-    "stable, drifting",
-    "stopped by safety checks",
-    "failed",
-)
+WITHIN = "within tolerance"
+OUTSIDE = "completed, outside tolerance"
+DRIFTING = "drifting"
+STOPPED = "stopped"  # its outcome reads "stopped: <cause>"
+FAILED = "failed"
+OUTCOMES = (WITHIN, OUTSIDE, DRIFTING, STOPPED, FAILED)
 OUTCOME_COLOURS = dict(zip(OUTCOMES, ("tab:green", "tab:olive", "tab:orange", "tab:red", "k")))
-# Accurate: RMS error of T at the run's end against its reference at most ACCURACY_FACTOR
-# times that of the default MPS run at BAR_PARTICLES on hot_blob against the converged
-# reference (the arrangement study's run), so the bar is measured, not typed in: "no worse
-# than the default 2,500-particle MPS run, with a margin".
-ACCURACY_FACTOR = 1.5
-BAR_PARTICLES = 2500
+# The tolerance of "within tolerance": the RMS error of T at t = 0.005 of FiPy at 50 x 50 on
+# hot_blob against the converged reference (2.5e-3 in the Pareto study before this rule):
+# the coarsest grid a user would accept for this flow, and a cost (2 s) that makes it a
+# fair bar for a particle run. Absolute, so a run with several per cent error in T is
+# never called within tolerance because another MPS run was as bad.
+TOLERANCE_SOLVER = "fipy"
+TOLERANCE_GRID = 50
 # Drift, number density: mean density_deviation_rms over the last quarter of the run more
 # than DRIFT_FACTOR times its mean over the second quarter (the first quarter is start-up).
 DRIFT_FACTOR = 2.0
@@ -254,16 +260,28 @@ def energy_growth(ds: xr.Dataset, window: float = ENERGY_WINDOW) -> float | None
 
 
 def classify(
-    error: float | None, threshold: float, drift: float | None, growth: float | None, settles: bool
+    error: float | None, tolerance: float, drift: float | None, growth: float | None, settles: bool
 ) -> str:
     """The outcome of a run that ran to its end (see the module docstring for the rules)."""
     if drift is not None and drift > DRIFT_FACTOR:
-        return "stable, drifting"
+        return DRIFTING
     if settles and growth is not None and growth > ENERGY_GROWTH:
-        return "stable, drifting"
-    if error is not None and math.isfinite(error) and error <= threshold:
-        return "stable, accurate"
-    return "stable, inaccurate"
+        return DRIFTING
+    if error is not None and math.isfinite(error) and error <= tolerance:
+        return WITHIN
+    return OUTSIDE
+
+
+def outcome_category(outcome: str) -> str:
+    """The OUTCOMES entry of an outcome ("stopped: left_box" -> "stopped")."""
+    return STOPPED if outcome.startswith(STOPPED + ":") else outcome
+
+
+def failed_outcome(details: dict[str, Any]) -> str:
+    """The outcome of a run that did not finish, from failure_details."""
+    if details["outcome"] != "stopped by safety checks":
+        return FAILED
+    return f"{STOPPED}: {details.get('cause') or 'safety check'}"
 
 
 # --------------------------------------------------------------------------- the study
@@ -285,13 +303,12 @@ def run_study(settings: StudySettings) -> StudyResult:
     p = plan(settings.quick)
     stress = stress_runs(p)
     grid_refs = {s.reference.label: s.reference for s in stress if s.reference}
-    bar_run = mps_run(study_scene(OUTPUT_STEP), BAR_PARTICLES, "lattice")
-    all_runs = [s.run for s in stress] + list(grid_refs.values()) + [bar_run]
+    tolerance_run = grid_run(study_scene(OUTPUT_STEP), TOLERANCE_SOLVER, TOLERANCE_GRID)
+    all_runs = [s.run for s in stress] + list(grid_refs.values()) + [tolerance_run]
     paths = study.execute(unique_runs(all_runs))
     levels = QUICK_LEVELS if settings.quick else FULL_LEVELS
     converged = load_converged_reference(study.converged_reference(levels))
 
-    # The accuracy bar per N: the default-option run's error on the converged reference.
     datasets, failed = read_results(paths)
     rows = []
     for s in stress:
@@ -307,6 +324,7 @@ def run_study(settings: StudySettings) -> StudyResult:
         if s.run.label in failed:
             record = failure_record(path)
             row.update(failure_details(record))
+            row["outcome"] = failed_outcome(row)
             row["wall_time"] = record.get("wall_time")
             last_good = record.get("last_good_state")
             row["last_good_state"] = last_good or ""
@@ -328,15 +346,18 @@ def run_study(settings: StudySettings) -> StudyResult:
         row["settles"] = s.settles
         row["end_time"] = float(ds["time"].values[-1])
         rows.append(row)
-    bar_ds = datasets.get(bar_run.label)
-    bar_error = _end_error(bar_ds, converged, True)[0] if bar_ds is not None else math.nan
-    threshold = ACCURACY_FACTOR * bar_error
+    tolerance_ds = datasets.get(tolerance_run.label)
+    tolerance = (
+        float(grid_error(tolerance_ds, converged, ERROR_TIMES[-1])["rms_T"])
+        if tolerance_ds is not None
+        else math.nan
+    )
     for row in rows:
         if "outcome" not in row:
-            row["threshold"] = threshold
+            row["tolerance"] = tolerance
             row["outcome"] = classify(
                 row["error"],
-                row["threshold"],
+                row["tolerance"],
                 row["density_drift"],
                 row["energy_growth"],
                 row["settles"],
@@ -346,10 +367,11 @@ def run_study(settings: StudySettings) -> StudyResult:
     run_seconds = sum(
         float(r["wall_time"]) for r in rows if isinstance(r.get("wall_time"), (int, float))
     )
-    markdown = _markdown(rows, bar_run.label, bar_error, p, command)
+    markdown = _markdown(rows, tolerance_run.label, tolerance, p, command)
     markdown += study.timing_note(run_seconds)
     numbers = {
-        "accuracy_bar": threshold,
+        "tolerance": tolerance,
+        "tolerance_run": tolerance_run.label,
         "outcomes": {r["run"]: r["outcome"] for r in rows},
         "file_problems": {
             r["run"]: r["file_problems"] for r in rows if r.get("file_problems", "none") != "none"
@@ -388,11 +410,11 @@ def figure_maps(rows: list[dict[str, Any]], out: Path, command: str) -> Path:
                 counts.index(r["particles"]),
                 s=120,
                 marker="s",
-                color=OUTCOME_COLOURS[r["outcome"]],
+                color=OUTCOME_COLOURS[outcome_category(r["outcome"])],
                 edgecolors="k",
             )
             text = format_number(r.get("error"), ".1e", missing="")
-            if r["outcome"] == "stopped by safety checks":
+            if outcome_category(r["outcome"]) == STOPPED:
                 text = f"t={r['stop_time']:.2g}"
             if text:
                 ax.annotate(
@@ -433,13 +455,17 @@ def figure_maps(rows: list[dict[str, Any]], out: Path, command: str) -> Path:
 
 
 def _markdown(
-    rows: list[dict[str, Any]], bar_label: str, bar_error: float, p: StabilityPlan, command: str
+    rows: list[dict[str, Any]],
+    tolerance_label: str,
+    tolerance: float,
+    p: StabilityPlan,
+    command: str,
 ) -> str:
-    bars = (
-        f"{ACCURACY_FACTOR * bar_error:.2e} = {ACCURACY_FACTOR:g} x {bar_error:.2e}, the error of "
-        f"{bar_label} at t = {ERROR_TIMES[-1]:g}"
-        if math.isfinite(bar_error)
-        else f"not available: {bar_label} did not finish, so no run is called accurate"
+    bar = (
+        f"{tolerance:.2e}, the RMS error of T of {tolerance_label} at t = {ERROR_TIMES[-1]:g} "
+        "against the converged reference (the coarsest grid a user would accept)"
+        if math.isfinite(tolerance)
+        else f"not available: {tolerance_label} did not finish, so no run is within tolerance"
     )
     lines = [
         "## Stability stress tests",
@@ -449,8 +475,8 @@ def _markdown(
         f"runs of the same scene on {p.reference_grid} x {p.reference_grid} cells, the others "
         "use the grid-converged reference. Rules:",
         "",
-        f"- accurate: RMS error of T at the run's end ({METHOD} interpolation) at most "
-        f"{ACCURACY_FACTOR:g}x that of the default run at N = {BAR_PARTICLES:,} (bar: {bars});",
+        f"- within tolerance: RMS error of T at the run's end ({METHOD} interpolation) at most "
+        f"the tolerance {bar}; completed, outside tolerance: above it;",
         f"- drifting: mean density_deviation_rms over the last quarter of the run above "
         f"{DRIFT_FACTOR:g}x its mean over the second quarter; for runs expected to settle "
         f"(benard), also mean kinetic energy over the last {ENERGY_WINDOW:.0%} of the run above "
@@ -472,7 +498,7 @@ def _markdown(
         wall = r.get("wall_time")
         wall_s = f"{wall:.1f}" if isinstance(wall, (int, float)) else "-"
         stop = ""
-        if r["outcome"] in ("stopped by safety checks", "failed"):
+        if outcome_category(r["outcome"]) in (STOPPED, FAILED):
             stop = f"{r['reason']}, step {r.get('step')}, t = {r.get('stop_time')}"
         lines.append(
             f"| {r['run']} | {r['outcome']} | {err_s} | {r.get('error_against', '-')} | "
@@ -489,7 +515,7 @@ def _markdown(
             f"All {checked} files checked (run files and last-good states of stopped runs) have "
             "no non-finite value and no fluid particle outside the box."
         )
-    counts = {o: sum(1 for r in rows if r["outcome"] == o) for o in OUTCOMES}
+    counts = {o: sum(1 for r in rows if outcome_category(r["outcome"]) == o) for o in OUTCOMES}
     lines += [
         "",
         "Outcomes: " + ", ".join(f"{o}: {c}" for o, c in counts.items()) + ".",

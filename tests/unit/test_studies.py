@@ -265,12 +265,12 @@ def test_drift_rules():
 @pytest.mark.parametrize(
     "error, drift, growth, settles, outcome",
     [
-        (1e-2, 1.0, 0.0, False, "stable, accurate"),
-        (1e-1, 1.0, 0.0, False, "stable, inaccurate"),
-        (1e-2, 3.0, 0.0, False, "stable, drifting"),
-        (1e-2, 1.0, 0.5, False, "stable, accurate"),  # energy rule only for settling runs
-        (1e-2, 1.0, 0.5, True, "stable, drifting"),
-        (math.nan, None, None, False, "stable, inaccurate"),
+        (1e-2, 1.0, 0.0, False, "within tolerance"),
+        (1e-1, 1.0, 0.0, False, "completed, outside tolerance"),
+        (1e-2, 3.0, 0.0, False, "drifting"),
+        (1e-2, 1.0, 0.5, False, "within tolerance"),  # energy rule only for settling runs
+        (1e-2, 1.0, 0.5, True, "drifting"),
+        (math.nan, None, None, False, "completed, outside tolerance"),
     ],
 )
 def test_classify(error, drift, growth, settles, outcome):
@@ -456,3 +456,22 @@ def test_the_report_answers_the_steady_benard_differences():
     numbers = {"plan": heavy_layer.plan(quick=True), "steady": steady}
     text = study_answers([StudyResult("heavy_layer", "", numbers=numbers)])
     assert "(their mean; N = 2500, arrangement (a))?** mps: Nu +10.0%, vrms -10.0%." in text
+
+
+def test_within_tolerance_follows_the_stated_absolute_tolerance():
+    # The label is decided by the error against the one tolerance, nothing relative: at the
+    # tolerance is within it, the next float above is outside, whatever other runs did.
+    tolerance = 2.5e-3
+    assert stability.classify(tolerance, tolerance, 1.0, 0.0, False) == stability.WITHIN
+    above = math.nextafter(tolerance, 1.0)
+    assert stability.classify(above, tolerance, 1.0, 0.0, False) == stability.OUTSIDE
+    # No tolerance measured (its reference run failed): nothing is within tolerance.
+    assert stability.classify(1e-9, math.nan, 1.0, 0.0, False) == stability.OUTSIDE
+
+
+def test_stopped_outcomes_name_their_cause():
+    stopped = {"outcome": "stopped by safety checks", "cause": "left_box"}
+    assert stability.failed_outcome(stopped) == "stopped: left_box"
+    assert stability.outcome_category("stopped: left_box") == stability.STOPPED
+    assert stability.failed_outcome({"outcome": "failed"}) == stability.FAILED
+    assert set(stability.OUTCOME_COLOURS) == set(stability.OUTCOMES)
