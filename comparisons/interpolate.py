@@ -40,6 +40,20 @@ FIELDS = ("hot_blob", "sin_sin")
 ARRANGEMENTS = ("lattice", "jitter")
 JITTER_AMPLITUDE = 0.1  # in units of l0: each coordinate displaced uniformly in [-a, a]
 JITTER_SEED = 0
+# The floor's target points: the comparison grid's cell centres shifted by these fractions
+# of a cell in (x, y). Irrational, so no target ever sits on a particle of a lattice whose
+# spacing is a rational multiple of the cell's (every lattice here: l0 = 1 / side, cell =
+# 1 / grid_n). On the unshifted centres a lattice at N = 40,000 on 200 x 200 cells read a
+# floor of 0 and the jittered lattice 1.8e-4 against 2.6e-3 at N = 10,000: the alignment of
+# particles with targets, which a run's moving particles lose, not the interpolator's
+# error. The floor is the largest error over the shifts and the centres themselves (the
+# comparisons' own targets), so no placement of the targets reads below it.
+FLOOR_SHIFTS = (
+    (0.0, 0.0),
+    (0.5 * (math.sqrt(2.0) - 1.0), 0.5 * (math.sqrt(3.0) - 1.0)),
+    (-(math.sqrt(5.0) - 2.0), 0.5 * (math.sqrt(2.0) - 1.0) - 0.5),
+    (0.5 * (math.sqrt(3.0) - 1.0) - 0.5, math.sqrt(5.0) - 2.0),
+)
 
 
 class InterpolationError(ValueError):
@@ -387,17 +401,23 @@ def interpolation_error(
     field: str | Callable[[np.ndarray, np.ndarray], np.ndarray],
     arrangement: str | np.ndarray | Callable[[int], np.ndarray] = "lattice",
     grid_n: int = 200,
+    shift: tuple[float, float] = (0.0, 0.0),
 ) -> dict[str, float]:
-    """RMS and max error of `method` when `field` is sampled at particles and put on a grid."""
+    """RMS and max error of `method` when `field` is sampled at particles and put on a grid
+    of grid_n x grid_n cell centres on the unit square, moved by `shift` (fractions of a
+    cell, each in (-0.5, 0.5); see FLOOR_SHIFTS)."""
+    if not all(-0.5 < s < 0.5 for s in shift):
+        raise InterpolationError(f"shift = {shift!r}: each must lie in (-0.5, 0.5) of a cell")
     points = arrangement_positions(arrangement, n_particles)
     f = analytic_field(field) if isinstance(field, str) else field
-    grid = (np.arange(grid_n) + 0.5) / grid_n
-    gx, gy = np.meshgrid(grid, grid, indexing="xy")
+    grid_x = (np.arange(grid_n) + 0.5 + shift[0]) / grid_n
+    grid_y = (np.arange(grid_n) + 0.5 + shift[1]) / grid_n
+    gx, gy = np.meshgrid(grid_x, grid_y, indexing="xy")
     exact = f(gx, gy)
     l0 = 1.0 / math.sqrt(points.shape[0])
     values = f(points[:, 0], points[:, 1])
     approx = interpolate(
-        points[:, 0], points[:, 1], values, grid, grid, method, l0=l0, domain=(1.0, 1.0)
+        points[:, 0], points[:, 1], values, grid_x, grid_y, method, l0=l0, domain=(1.0, 1.0)
     )
     diff = approx - exact
     return {"rms": float(np.sqrt(np.mean(diff * diff))), "max": float(np.max(np.abs(diff)))}
@@ -412,8 +432,10 @@ def interpolation_error_table(
 ) -> list[dict[str, Any]]:
     """Each method's own error on analytic fields, one row per combination.
 
-    Rows: arrangement, n_particles, l0, field, method, grid_n, rms_error, max_error.
-    A non-string arrangement is labelled "custom-<k>" (k its position in the list).
+    Rows: arrangement, n_particles, l0, field, method, grid_n, rms_error, max_error (the
+    floor: the largest over the targets FLOOR_SHIFTS), aligned_rms_error (on the unshifted
+    cell centres alone, for comparison). A non-string arrangement is labelled
+    "custom-<k>" (k its position in the list).
     """
     rows = []
     for a_index, arrangement in enumerate(arrangements):
@@ -421,7 +443,11 @@ def interpolation_error_table(
         for n in counts:
             for field in fields:
                 for method in methods:
-                    err = interpolation_error(method, n, field, arrangement, grid_n)
+                    shifted = [
+                        interpolation_error(method, n, field, arrangement, grid_n, shift)
+                        for shift in FLOOR_SHIFTS
+                    ]
+                    aligned = interpolation_error(method, n, field, arrangement, grid_n)
                     rows.append(
                         {
                             "arrangement": label,
@@ -430,16 +456,19 @@ def interpolation_error_table(
                             "field": field,
                             "method": method,
                             "grid_n": int(grid_n),
-                            "rms_error": err["rms"],
-                            "max_error": err["max"],
+                            "rms_error": max(e["rms"] for e in shifted),
+                            "max_error": max(e["max"] for e in shifted),
+                            "aligned_rms_error": aligned["rms"],
                         }
                     )
     return rows
 
 
 @functools.cache
-def _cached_error(method: str, n: int, field: str, arrangement: str, grid_n: int) -> tuple:
-    err = interpolation_error(method, n, field, arrangement, grid_n)
+def _cached_error(
+    method: str, n: int, field: str, arrangement: str, grid_n: int, shift: tuple[float, float]
+) -> tuple:
+    err = interpolation_error(method, n, field, arrangement, grid_n, shift)
     return err["rms"], err["max"]
 
 
@@ -452,7 +481,8 @@ def interpolation_floor(
     arrangements: Sequence[str] = ARRANGEMENTS,
     grid_n: int = 200,
 ) -> float:
-    """The interpolation floor: the largest own error of `method` over `arrangements`.
+    """The interpolation floor: the largest own error of `method` over `arrangements` and
+    over the shifted targets FLOOR_SHIFTS (never aligned with a lattice's particles).
 
     Measured (and cached per process) on the unit square with `n_particles`
     (rounded to the nearest square number for the lattice) sampling `field`.
@@ -462,5 +492,7 @@ def interpolation_floor(
     side = max(2, round(math.sqrt(n_particles)))
     column = 0 if statistic == "rms" else 1
     return max(
-        _cached_error(method, side * side, field, a, int(grid_n))[column] for a in arrangements
+        _cached_error(method, side * side, field, a, int(grid_n), shift)[column]
+        for a in arrangements
+        for shift in FLOOR_SHIFTS
     )

@@ -19,13 +19,14 @@ import xarray as xr
 from scipy.interpolate import RegularGridInterpolator
 
 from comparisons.interpolate import (
+    ARRANGEMENTS,
     interpolation_floor,
     particle_run_to_grid,
     particle_spacing,
     time_index,
 )
 from comparisons.metrics import MetricError, cell_field, uniform_cells
-from mps.io import KIND_FLUID, scene_of
+from mps.io import KIND_FLUID, options_of, scene_of
 
 # --------------------------------------------------------------------------- differences
 
@@ -213,11 +214,20 @@ def mismatch_over_time(
     # size there that give this run's spacing l0 and grid spacing.
     n_unit_square = round(1.0 / particle_spacing(particle_ds) ** 2)
     grid_side = round(gx.size / scene.Lx)
-    floor_rms = interpolation_floor(
-        method, n_unit_square, floor_field, statistic="rms", grid_n=grid_side
-    )
-    floor_max = interpolation_floor(
-        method, n_unit_square, floor_field, statistic="max", grid_n=grid_side
+    # The floor of this run's own arrangement where one is measured (lattice, jitter); the
+    # largest of those for any other (hex, relaxed), said in the attributes.
+    arrangement = options_of(particle_ds).get("arrangement")
+    floor_arrangements = (arrangement,) if arrangement in ARRANGEMENTS else ARRANGEMENTS
+    floor_rms, floor_max = (
+        interpolation_floor(
+            method,
+            n_unit_square,
+            floor_field,
+            statistic=statistic,
+            arrangements=floor_arrangements,
+            grid_n=grid_side,
+        )
+        for statistic in ("rms", "max")
     )
     attrs = {
         "interpolation": method,
@@ -227,6 +237,10 @@ def mismatch_over_time(
         "floor_field": floor_field,
         "interpolation_floor_rms": floor_rms,
         "interpolation_floor_max": floor_max,
+        "interpolation_floor_of": (
+            f"{method} on {floor_field}, {' / '.join(floor_arrangements)} at N = "
+            f"{n_unit_square} on the unit square, targets shifted off the particle lattice"
+        ),
         "units": "nondimensional",
     }
     data = {name: ("time", np.array([r[name] for r in rows])) for name in names}

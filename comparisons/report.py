@@ -43,17 +43,26 @@ def interpolation_section(quick: bool, out_dir: Path) -> StudyResult:
         "## The interpolation floor",
         "",
         "Each interpolator's own error: the analytic field sampled at particles, interpolated "
-        "onto a 200 x 200 grid, compared with the exact field there. No mismatch in this "
-        "report is claimed below the floor of the tool that measured it.",
+        "onto the cell centres of a 200 x 200 grid and onto that grid shifted by irrational "
+        "fractions of a cell (`comparisons.interpolate.FLOOR_SHIFTS`: never aligned with a "
+        "particle lattice), compared with the exact field there; the floor is the largest. "
+        "Each run is judged against the floor of its own arrangement (lattice, jitter; the "
+        "larger of the two for any other). No mismatch in this report is claimed below the "
+        "floor of the tool that measured it. Last column: the linear interpolant on the "
+        "unshifted centres alone, where an aligned lattice reads round-off (why the floor "
+        "uses shifted targets).",
         "",
-        "| field | arrangement | N | " + " | ".join(f"{m} RMS" for m in methods) + " |",
-        "|---|---|---|" + "---|" * len(methods),
+        "| field | arrangement | N | "
+        + " | ".join(f"{m} RMS" for m in methods)
+        + " | linear RMS, aligned targets |",
+        "|---|---|---|" + "---|" * (len(methods) + 1),
     ]
     keyed = {(r["field"], r["arrangement"], r["n_particles"], r["method"]): r for r in rows}
     for f in sorted({r["field"] for r in rows}):
         for a in sorted({r["arrangement"] for r in rows}):
             for n in counts:
                 cells = [f"{keyed[(f, a, n, m)]['rms_error']:.2e}" for m in methods]
+                cells.append(f"{keyed[(f, a, n, 'linear')]['aligned_rms_error']:.2e}")
                 lines.append(f"| {f} | {a} | {n} | " + " | ".join(cells) + " |")
     lines += ["", "Table: `interpolation_floor.csv`.", ""]
     return StudyResult("interpolation", "\n".join(lines), tables=[path])

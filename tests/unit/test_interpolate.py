@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from comparisons.interpolate import (
+    FLOOR_SHIFTS,
     METHODS,
     InterpolationError,
     interpolate,
@@ -135,10 +136,29 @@ def test_error_table_rows_and_custom_arrangement():
     assert rows[0]["l0"] == 0.04
 
 
-def test_floor_is_the_worst_arrangement():
-    lattice = interpolation_error("linear", 625, "hot_blob", "lattice", 40)["rms"]
-    jitter = interpolation_error("linear", 625, "hot_blob", "jitter", 40)["rms"]
-    assert interpolation_floor("linear", 625, "hot_blob", grid_n=40) == max(lattice, jitter)
+def test_floor_is_the_worst_arrangement_and_shift():
+    worst = max(
+        interpolation_error("linear", 625, "hot_blob", a, 40, shift)["rms"]
+        for a in ("lattice", "jitter")
+        for shift in FLOOR_SHIFTS
+    )
+    assert interpolation_floor("linear", 625, "hot_blob", grid_n=40) == worst
+
+
+@pytest.mark.parametrize("method", ["linear", "shepard-mps"])
+def test_floor_of_an_aligned_lattice_is_not_zero(method):
+    # 20 x 20 particles on 20 x 20 cells: each target sits on a particle, so the aligned
+    # error of the linear interpolant is round-off, for a field that is not polynomial; the
+    # floor, the largest over shifted targets too, is the interpolator's error between
+    # particles.
+    aligned = interpolation_error(method, 400, "hot_blob", "lattice", 20)["rms"]
+    floor = interpolation_floor(method, 400, "hot_blob", arrangements=("lattice",), grid_n=20)
+    if method == "linear":
+        assert aligned < 1e-14
+    assert floor > 1e-3
+    # and the same order as on a target grid of another spacing (no alignment there)
+    other = interpolation_error(method, 400, "hot_blob", "lattice", 27)["rms"]
+    assert 0.3 < floor / other < 3.0
 
 
 def test_jitter_is_seeded_and_bounded():

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from comparisons.interpolate import interpolation_error, lattice_positions
+from comparisons.interpolate import interpolation_error, interpolation_floor, lattice_positions
 from comparisons.metrics import (
     MetricError,
     composition_spread_area,
@@ -227,8 +227,13 @@ def test_mismatch_over_time_equals_the_interpolation_error_for_an_exact_field():
     np.testing.assert_allclose(out["max_T"].values, own["max"], rtol=1e-12)
     np.testing.assert_array_equal(out["rms_speed"].values, 0.0)
     assert out.attrs["comparison"] == "same grid"
+    # The floor is the largest error over targets shifted off the lattice and the cell
+    # centres themselves, so an exact field's mismatch is never resolved above it.
+    assert out.attrs["interpolation_floor_rms"] == interpolation_floor(
+        "shepard-mps", 625, "hot_blob", grid_n=40
+    )
     assert out.attrs["interpolation_floor_rms"] >= own["rms"]
-    assert not out["rms_T_resolved"].values.any()  # exact fields: nothing above the floor
+    assert not out["rms_T_resolved"].values.any()
     # On a coarser comparison grid the reference is block-averaged.
     coarse = mismatch_over_time(particles, reference, "linear", grid_n=20)
     assert coarse.attrs["comparison"] == "block average 2 x 2"
