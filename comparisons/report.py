@@ -255,19 +255,42 @@ def write_study_page(result: StudyResult, out_dir: Path) -> Path:
     return path
 
 
+def report_command(quick: bool, full: bool) -> str:
+    """The command that makes the report of this mode."""
+    return "make compare" + (" QUICK=1" if quick else "") + (" FULL=1" if full else "")
+
+
+def report_dir(quick: bool, full: bool, root: Path = REPORT_DIR) -> Path:
+    """Where a mode's report goes: the default in reports/, the full study sets in
+    reports/full/, the quick smoke set in reports/quick/ (not committed), so that no mode's
+    pages overwrite another's and both committed reports stay reproducible."""
+    if full:
+        return root / "full"
+    if quick:
+        return root / "quick"
+    return root
+
+
 def make_report(
     *,
     quick: bool = False,
     full: bool = False,
     scheduler: str | None = None,
-    out_dir: Path = REPORT_DIR,
+    out_dir: Path | None = None,
     progress: bool = True,
 ) -> Path:
     started = time.perf_counter()
+    out_dir = report_dir(quick, full) if out_dir is None else out_dir
     out_dir.mkdir(parents=True, exist_ok=True)
+    command = report_command(quick, full)
     # One run store for every study, so that a run two studies share is made once.
     settings = StudySettings(
-        quick=quick, scheduler=scheduler, progress=progress, out_dir=out_dir, store=RunStore()
+        quick=quick,
+        scheduler=scheduler,
+        progress=progress,
+        out_dir=out_dir,
+        store=RunStore(),
+        command=command,
     )
     arrangement = run_arrangement_study(settings)
     sections: list[StudyResult] = [arrangement]
@@ -288,7 +311,13 @@ def make_report(
             "MPS (Koshizuka & Oka 1996) against three Eulerian references on the seed's problems "
             "(Ichikawa, Labrosse & Kurita). All numbers are nondimensional (length L, time "
             "L^2/kappa) and were computed by the run that wrote this file. Regenerate with "
-            f"`make compare{' QUICK=1' if quick else ''}{' FULL=1' if full else ''}`.",
+            f"`{command}`."
+            + (
+                ""
+                if full or quick
+                else " The full study sets (up to 160,000 particles) are a report of their own: "
+                "[full/README.md](full/README.md) (`make compare FULL=1`)."
+            ),
             "",
             answers(arrangement) + study_answers(sections),
             *[s.markdown for s in sections],

@@ -159,7 +159,7 @@ def _particle_fields(ds: xr.Dataset, t: float) -> dict[str, Any]:
 
 
 def run_study(settings: StudySettings) -> StudyResult:
-    study = study_start("make compare", settings)
+    study = study_start("mpsbench study arrangement", settings)
     command, out_dir = study.command, settings.out_dir
     p = plan(settings.quick)
     scene = study_scene(p.output_step)

@@ -62,14 +62,17 @@ class StudyResult:
 class StudySettings:
     """How a study is run, the same for every study (the command line, the report and the
     tests each build one): the quick or the full set, the dask scheduler's address (None: a
-    local pool), whether to show progress, the folder its figures and tables go to, and the
-    run store (None: a new one at the default root)."""
+    local pool), whether to show progress, the folder its figures and tables go to, the
+    run store (None: a new one at the default root), and the command that regenerates it
+    (None: the study's own command; the report names its `make compare` line, so that every
+    figure and table says what made it)."""
 
     quick: bool = False
     scheduler: str | None = None
     progress: bool = True
     out_dir: Path = Path("reports")
     store: RunStore | None = None
+    command: str | None = None
 
 
 @dataclass(frozen=True)
@@ -119,10 +122,13 @@ class StartedStudy:
 
 def study_start(command: str, settings: StudySettings) -> StartedStudy:
     """Every study's start: the run store (a new one unless given), the output folder made,
-    and the command that regenerates the study (`command` plus its quick flag)."""
+    and the command that regenerates the study (the settings' command if given, else
+    `command` plus its --quick flag)."""
     settings.out_dir.mkdir(parents=True, exist_ok=True)
-    quick_flag = " QUICK=1" if command.startswith("make ") else " --quick"
-    regenerate = command + (quick_flag if settings.quick else "")
+    if settings.command is not None:
+        regenerate = settings.command
+    else:
+        regenerate = command + (" --quick" if settings.quick else "")
     return StartedStudy(settings, settings.store or RunStore(), regenerate, time.perf_counter())
 
 

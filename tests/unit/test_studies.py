@@ -475,3 +475,22 @@ def test_stopped_outcomes_name_their_cause():
     assert stability.outcome_category("stopped: left_box") == stability.STOPPED
     assert stability.failed_outcome({"outcome": "failed"}) == stability.FAILED
     assert set(stability.OUTCOME_COLOURS) == set(stability.OUTCOMES)
+
+
+def test_each_report_mode_has_its_own_folder_and_names_its_command(tmp_path):
+    from comparisons.report import report_command, report_dir
+    from comparisons.studies.common import StudySettings, study_start
+
+    # The default and the full report are both committed: neither may overwrite the other.
+    folders = {(q, f): report_dir(q, f, tmp_path) for q, f in ((False, False), (False, True))}
+    assert folders == {(False, False): tmp_path, (False, True): tmp_path / "full"}
+    assert report_dir(True, False, tmp_path) == tmp_path / "quick"
+    assert report_command(False, False) == "make compare"
+    assert report_command(False, True) == "make compare FULL=1"
+    # A study run by the report names the report's command, not its own.
+    settings = StudySettings(out_dir=tmp_path, quick=True, command="make compare FULL=1")
+    assert study_start("mpsbench study stability", settings).command == "make compare FULL=1"
+    alone = StudySettings(out_dir=tmp_path, quick=True)
+    assert study_start("mpsbench study stability", alone).command == (
+        "mpsbench study stability --quick"
+    )
