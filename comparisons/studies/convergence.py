@@ -356,6 +356,22 @@ def run_study(settings: StudySettings) -> StudyResult:
         "failed": {k: str(v) for k, v in data.failed.items()},
         "total_wall_time": sum(r["wall_time"] for r in data.rows if r["time"] == ERROR_TIMES[0]),
     }
+    # The at-particles fits with their series' arrangement and options and the counts they
+    # used, so that the report can set the seed's options against the series variant.
+    mps_series = {series_name(r): r for r in data.rows if r["solver"] == "mps"}
+    numbers["at_particles_fits"] = [
+        {
+            "series": name,
+            "time": t,
+            "arrangement": mps_series[name]["arrangement"],
+            "variant": mps_series[name]["variant"],
+            "slope": v["l0_at_particles"].slope,
+            "stderr": v["l0_at_particles"].stderr,
+            "particles": sorted(int(n) for n in v["N_at_particles"].x),
+        }
+        for (name, t), v in data.orders.items()
+        if "l0_at_particles" in v
+    ]
     return StudyResult("convergence", markdown, figures, [table, order_table], numbers)
 
 

@@ -230,6 +230,13 @@ def run_study(settings: StudySettings) -> StudyResult:
     markdown = _markdown(rows, front, result, data, command, quick)
     markdown += study.timing_note(run_seconds)
     numbers = {"front": [rows[i]["run"] for i in front], "answer": result}
+    # The grid runs' times and errors, so that the report can set the MPS answer against
+    # the cheapest run of each grid solver at the same error.
+    numbers["grid_runs"] = [
+        {k: r[k] for k in ("run", "solver", "grid", "wall_time", "rms_T")}
+        for r in rows
+        if r["solver"] != "mps"
+    ]
     return StudyResult("pareto", markdown, [figure], [table, front_table], numbers)
 
 
