@@ -8,7 +8,7 @@ import re
 
 import pytest
 
-from comparisons import report
+from comparisons import report, verdict
 from comparisons.studies import arrangement, heavy_layer, stability
 from comparisons.studies.common import StudyResult
 from comparisons.studies.method_variants import DEFAULT_NAME
@@ -254,13 +254,13 @@ def _rows(table):
 
 
 def test_the_verdict_table_has_the_six_questions_in_order_with_their_links():
-    rows = _rows(report.verdict_table(_sections()))
+    rows = _rows(verdict.verdict_table(_sections()))
     assert [r[0][:3] for r in rows] == ["(1)", "(2)", "(3)", "(4)", "(5)", "(6)"]
     for row, studies in zip(rows, ROW_STUDIES):
         assert len(row) == 5
         links = re.findall(r"\[(\w+)\]\(([\w.]+)#([\w-]+)\)", row[4])
         assert links == [(s, f"{s}.md", ANCHORS[s]) for s in studies]
-        assert report.NOT_RUN not in " ".join(row)
+        assert verdict.NOT_RUN not in " ".join(row)
     arrangement_row, order_row, cost_row, break_row, variant_row, heavy_row = rows
     assert "(a) relaxed 1.67e-02, (b) lattice 4.69e-02 (ratio 2.81)" in arrangement_row[1]
     assert "interpolation floor 9.2e-03" in arrangement_row[2]
@@ -298,20 +298,20 @@ def test_the_verdict_table_has_the_six_questions_in_order_with_their_links():
 
 @pytest.mark.parametrize("study", sorted(NUMBERS))
 def test_a_study_that_did_not_run_gives_rows_that_say_so(study):
-    rows = _rows(report.verdict_table(_sections(leave_out=(study,))))
+    rows = _rows(verdict.verdict_table(_sections(leave_out=(study,))))
     assert len(rows) == 6
     for row, studies in zip(rows, ROW_STUDIES):
         if studies == (study,):
-            assert row[1] == report.NOT_RUN and row[4] == "-"
+            assert row[1] == verdict.NOT_RUN and row[4] == "-"
         elif study in studies:  # the order row: the other study still answers
-            assert report.NOT_RUN not in row[1]
+            assert verdict.NOT_RUN not in row[1]
         else:
-            assert report.NOT_RUN not in " ".join(row)
+            assert verdict.NOT_RUN not in " ".join(row)
 
 
 def test_no_study_at_all_gives_six_not_run_rows():
-    rows = _rows(report.verdict_table([]))
-    assert len(rows) == 6 and all(r[1] == report.NOT_RUN for r in rows)
+    rows = _rows(verdict.verdict_table([]))
+    assert len(rows) == 6 and all(r[1] == verdict.NOT_RUN for r in rows)
 
 
 def test_a_missing_number_gives_a_not_run_row_not_an_error():
@@ -321,14 +321,14 @@ def test_a_missing_number_gives_a_not_run_row_not_an_error():
             del s.numbers["tolerance"]
         if s.name == "pareto":
             del s.numbers["grid_runs"]
-    rows = _rows(report.verdict_table(sections))
-    assert rows[3][1] == report.NOT_RUN and "tolerance" in rows[3][3]
-    assert rows[2][1] == report.NOT_RUN and "grid_runs" in rows[2][3]
-    assert report.NOT_RUN not in rows[0][1]
+    rows = _rows(verdict.verdict_table(sections))
+    assert rows[3][1] == verdict.NOT_RUN and "tolerance" in rows[3][3]
+    assert rows[2][1] == verdict.NOT_RUN and "grid_runs" in rows[2][3]
+    assert verdict.NOT_RUN not in rows[0][1]
 
 
 def test_every_cell_follows_the_numbers_it_is_built_from():
-    base = report.verdict_table(_sections())
+    base = verdict.verdict_table(_sections())
     changes = {
         "stability": lambda n: n.update(tolerance=7.25e-3),
         "pareto": lambda n: n["answer"]["arrangements"]["jitter corrected+fickian"].update(
@@ -350,7 +350,7 @@ def test_every_cell_follows_the_numbers_it_is_built_from():
     for name, change in changes.items():
         sections = copy.deepcopy(_sections())
         change(next(s for s in sections if s.name == name).numbers)
-        table = report.verdict_table(sections)
+        table = verdict.verdict_table(sections)
         assert shown[name] in table and shown[name] not in base, name
 
 
@@ -380,7 +380,7 @@ def test_the_report_writes_one_page_per_study_and_links_each(tmp_path):
 
 def test_heading_anchors_follow_github():
     for name, anchor in ANCHORS.items():
-        assert report.heading_anchor(HEADINGS[name]) == anchor
+        assert verdict.heading_anchor(HEADINGS[name]) == anchor
 
 
 def test_a_variant_is_named_only_where_it_beats_the_seed():
@@ -388,7 +388,7 @@ def test_a_variant_is_named_only_where_it_beats_the_seed():
     summary = next(s for s in sections if s.name == "variants").numbers["summary"]
     seed = summary[0]
     seed.update({"difference_ab_t0.005": 1e-3, "order_at_particles_t0.005": 3.0})
-    row = _rows(report.verdict_table(sections))[4]
+    row = _rows(verdict.verdict_table(sections))[4]
     assert "no variant brings (a) and (b) closer than the seed's method" in row[3]
     assert "no variant raises the order above the seed's method's" in row[3]
     assert "CPU per step" not in row[1]
