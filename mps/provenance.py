@@ -76,20 +76,28 @@ class CodeClosureError(ValueError):
 
 
 @functools.cache
-def code_version() -> str:
-    """The git commit (with -dirty) of the checkout, or the installed package version."""
+# The paths whose uncommitted changes make a checkout's code "-dirty": the code and its
+# build, not the reports and run files that `make compare` itself rewrites.
+CODE_PATHS = ("mps", "reference", "comparisons", "pyproject.toml")
+
+
+def _git(*args: str) -> str | None:
     try:
         out = subprocess.run(
-            ["git", "describe", "--always", "--dirty", "--abbrev=12"],
-            cwd=PACKAGE_ROOT,
-            capture_output=True,
-            text=True,
-            timeout=10,
+            ["git", *args], cwd=PACKAGE_ROOT, capture_output=True, text=True, timeout=10
         )
-        if out.returncode == 0 and out.stdout.strip():
-            return "git:" + out.stdout.strip()
     except (OSError, subprocess.SubprocessError):
-        pass
+        return None
+    return out.stdout.strip() if out.returncode == 0 else None
+
+
+def code_version() -> str:
+    """The git commit of the checkout (with -dirty when its code has uncommitted changes),
+    or the installed package version."""
+    commit = _git("rev-parse", "--short=12", "HEAD")
+    if commit:
+        changed = _git("status", "--porcelain", "--untracked-files=no", "--", *CODE_PATHS)
+        return f"git:{commit}" + ("-dirty" if changed else "")
     try:
         return "mpsbench " + importlib.metadata.version("mpsbench")
     except importlib.metadata.PackageNotFoundError:
