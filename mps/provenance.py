@@ -75,7 +75,6 @@ class CodeClosureError(ValueError):
     """An entry module of a code hash is not a module of the project packages."""
 
 
-@functools.cache
 # The paths whose uncommitted changes make a checkout's code "-dirty": the code and its
 # build, not the reports and run files that `make compare` itself rewrites.
 CODE_PATHS = ("mps", "reference", "comparisons", "pyproject.toml")
@@ -91,6 +90,7 @@ def _git(*args: str) -> str | None:
     return out.stdout.strip() if out.returncode == 0 else None
 
 
+@functools.cache
 def code_version() -> str:
     """The git commit of the checkout (with -dirty when its code has uncommitted changes),
     or the installed package version."""
