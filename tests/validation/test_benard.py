@@ -51,8 +51,9 @@ REFERENCE_GRID = 64
 # (pypde); vrms 42.784, 42.812, 42.810.
 MEASURED_REFERENCE_SPREAD = {"nusselt_bottom": 0.0045, "vrms": 0.00065}
 # The MPS methods of the N-trend test: the seed's, and the variant that converges on hot_blob
-# (order 1.86 at the particles, reports/README.md). Measured 2026-12-15 (this test, from a
-# lattice, means over t = 0.4-0.5; references' mean Nu bottom 4.8968, vrms 42.7994):
+# (order 1.86 at the particles in the 2026-12-15 full report; see reports/full/convergence.md).
+# Measured 2026-12-15 (this test, from a lattice, means over t = 0.4-0.5; references' mean
+# Nu bottom 4.8968, vrms 42.7994):
 # - corrected+fickian: Nu bottom 4.9363 (+0.81 %) at N = 2,500 and 4.9137 (+0.35 %) at
 #   10,000; vrms 42.21 (-1.37 %) and 42.51 (-0.67 %); Nu top -5.034 and -4.906. Passes:
 #   both errors halve (62 min for the test, the 10,000 run on one core).
