@@ -153,6 +153,20 @@ def wall_nusselt(problem: GridProblem, T: np.ndarray) -> dict[str, float]:
     return out
 
 
+# A cell counts as mixed (smeared or stirred material) when C is strictly inside this band.
+COMPOSITION_SPREAD_BAND = (0.05, 0.95)
+
+
+def composition_diagnostics(problem: GridProblem, C: np.ndarray) -> dict[str, float]:
+    """The composition diagnostics of a cell-centred C: the mixed area and the largest C."""
+    low, high = COMPOSITION_SPREAD_BAND
+    mixed = np.count_nonzero((C > low) & (C < high))
+    return {
+        "composition_spread_area": float(mixed) * (problem.dx * problem.dy),
+        "composition_max": float(np.max(C)),
+    }
+
+
 def grid_diagnostics(
     problem: GridProblem, u: np.ndarray, v: np.ndarray, T: np.ndarray | None
 ) -> dict[str, float]:

@@ -1,7 +1,8 @@
 """Numba passes over the padded MAC grid of the projection solver.
 
 The advection and right-hand sides of the temperature and momentum steps, the
-divergence, the projection's correction, the ghost fills and the diagnostics sums.
+divergence, the projection's correction, the ghost fills and the diagnostics sums;
+the composition's limited flux-form stage and the buoyancy field T - B C.
 """
 
 from __future__ import annotations
@@ -15,7 +16,9 @@ import numpy as np
 #   Uf (ny + 2, nx + 1): u on every vertical face x = i hx (columns 0 and nx are the
 #       walls, zero), rows 1..ny; rows 0 and ny + 1 are ghosts (-u no-slip, +u free slip);
 #   Vf (ny + 1, nx + 2): v on every horizontal face y = k hy (rows 0 and ny are the
-#       walls, zero), columns 1..nx; columns 0 and nx + 1 are ghosts.
+#       walls, zero), columns 1..nx; columns 0 and nx + 1 are ghosts;
+#   Cg (ny + 2, nx + 2): the composition C like T, with zero-gradient ghosts (C has no
+#       wall condition; the ghost only makes the limited slope of a wall cell zero).
 # P, phi and the divergence are plain (ny, nx) cell arrays.
 
 
@@ -222,3 +225,93 @@ def divergence_kernel(U, V, hx, hy, out):
             vn = V[j, i] if j < ny - 1 else 0.0
             vs = V[j - 1, i] if j > 0 else 0.0
             out[j, i] = (ue - uw) / hx + (vn - vs) / hy
+
+
+# --------------------------------------------------------------------------- composition
+
+
+@numba.njit(cache=True)
+def limited_slope(behind, centre, ahead):
+    """Monotonised-central slope of a cell: minmod(2 a, (a + b) / 2, 2 b), a and b its
+    one-sided differences; zero at an extremum (signs compared, so no product underflows)."""
+    a = centre - behind
+    b = ahead - centre
+    if a > 0.0 and b > 0.0:
+        return min(2.0 * a, 0.5 * (a + b), 2.0 * b)
+    if a < 0.0 and b < 0.0:
+        return max(2.0 * a, 0.5 * (a + b), 2.0 * b)
+    return 0.0
+
+
+@numba.njit(cache=True)
+def composition_stage_kernel(
+    Cg, base, Uf, Uf_prev, Vf, Vf_prev, theta, dt, hx, hy, keep, weight, flux_south, out
+):  # fmt: skip
+    """One SSP Runge-Kutta stage: out = keep base + weight (C - dt div(u C_face)).
+
+    The face velocity is u + theta (u - u_prev) (theta = 0: u itself, bit for bit); C_face
+    is the upwind cell's MUSCL value C +- slope / 2. The wall faces carry zero velocity,
+    so their flux is zero without a branch (their upwind side is then the inner cell).
+    flux_south (nx + 2) holds the fluxes through the row's south faces. Ghosts filled.
+    """
+    ny = Cg.shape[0] - 2
+    nx = Cg.shape[1] - 2
+    rx = dt / hx
+    ry = dt / hy
+    for i in range(nx + 2):
+        flux_south[i] = 0.0
+    for j in range(1, ny + 1):
+        flux_west = 0.0
+        for i in range(1, nx + 1):
+            c = Cg[j, i]
+            u = Uf[j, i] + theta * (Uf[j, i] - Uf_prev[j, i])
+            if u >= 0.0:
+                face = c + 0.5 * limited_slope(Cg[j, i - 1], c, Cg[j, i + 1])
+            else:
+                face = Cg[j, i + 1] - 0.5 * limited_slope(c, Cg[j, i + 1], Cg[j, i + 2])
+            flux_east = u * face
+            v = Vf[j, i] + theta * (Vf[j, i] - Vf_prev[j, i])
+            if v >= 0.0:
+                face = c + 0.5 * limited_slope(Cg[j - 1, i], c, Cg[j + 1, i])
+            else:
+                face = Cg[j + 1, i] - 0.5 * limited_slope(c, Cg[j + 1, i], Cg[j + 2, i])
+            flux_north = v * face
+            out[j, i] = keep * base[j, i] + weight * (
+                c - rx * (flux_east - flux_west) - ry * (flux_north - flux_south[i])
+            )
+            flux_west = flux_east
+            flux_south[i] = flux_north
+    fill_composition_ghosts(out)
+
+
+@numba.njit(cache=True)
+def fill_composition_ghosts(Cg):
+    """Zero-gradient ghosts: the ghost repeats the wall cell."""
+    ny = Cg.shape[0] - 2
+    nx = Cg.shape[1] - 2
+    for j in range(1, ny + 1):
+        Cg[j, 0] = Cg[j, 1]
+        Cg[j, nx + 1] = Cg[j, nx]
+    for i in range(1, nx + 1):
+        Cg[0, i] = Cg[1, i]
+        Cg[ny + 1, i] = Cg[ny, i]
+
+
+@numba.njit(cache=True)
+def buoyancy_field_kernel(Tg, Cg, ratio, out):
+    """out = T - B C on the padded cells: what Pr Ra multiplies in the momentum equation."""
+    for j in range(Tg.shape[0]):
+        for i in range(Tg.shape[1]):
+            out[j, i] = Tg[j, i] - ratio * Cg[j, i]
+
+
+@numba.njit(cache=True)
+def max_abs_difference(a, b):
+    """max |a - b| (NaN if either holds one) over two arrays of one shape."""
+    largest = 0.0
+    for j in range(a.shape[0]):
+        for i in range(a.shape[1]):
+            d = abs(a[j, i] - b[j, i])
+            if d > largest or d != d:  # a NaN, once in, stays (nothing compares above it)
+                largest = d
+    return largest

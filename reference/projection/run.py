@@ -21,10 +21,12 @@ from mps.io import grid_dataset
 from mps.scene_model import Scene
 from mps.timing import Timer
 from reference.grid import GridProblem, grid_problem
+from reference.projection.composition import COMPOSITION_METHOD
 from reference.projection.options import SOLVER_NAME, ProjectionOptionError
 from reference.projection.solver import ProjectionSolver
 
 FIELDS = ("u", "v", "p", "T")
+ENERGY_OFF = "off: temperature cannot change (uniform, insulated walls or walls at that value)"
 METHOD = (
     "MAC grid; Adams-Bashforth advection (centred, conservative), Crank-Nicolson diffusion "
     "and buoyancy, incremental projection with rotational pressure update; DST/DCT "
@@ -48,6 +50,7 @@ class ProjectionRun:
         self.problem = problem
         self.timer = Timer()
         self.label = f"projection {problem.scene.name} {problem.nx}x{problem.ny}"
+        self.names = FIELDS + (("C",) if self.solver.with_composition else ())
         self._stopped_at: tuple[float, int] | None = None  # the last event before a stop
 
     @property
@@ -88,8 +91,12 @@ class ProjectionRun:
         return values
 
     def fields(self) -> dict[str, np.ndarray]:
-        u, v = self.solver.cell_velocity()
-        return {"u": u, "v": v, "p": self.solver.P.copy(), "T": self.solver.T.copy()}
+        solver = self.solver
+        u, v = solver.cell_velocity()
+        fields = {"u": u, "v": v, "p": solver.P.copy(), "T": solver.T.copy()}
+        if solver.C is not None:
+            fields["C"] = solver.C.copy()
+        return fields
 
     def recorded_options(self) -> dict[str, Any]:
         return dict(self.solver.options)
@@ -104,6 +111,20 @@ class ProjectionRun:
         }
         if "dt" in diagnostics and diagnostics["dt"].size and solver.first_dt is not None:
             diagnostics["dt"][0] = solver.first_dt  # t = 0: the step about to be taken
+        extra_attrs: dict[str, Any] = {
+            "nx": problem.nx,
+            "ny": problem.ny,
+            "steps": self.step,
+            "stop_reason": stop_reason,
+            "method": METHOD,
+            "dt_note": "dt: the last step ending at t_diag (at t = 0: the first step)",
+            "pressure_time": "p is p^{n-1/2}, half a step behind u, v, T",
+        }
+        # Only what a scene needs is named, so the attributes of the other runs are unchanged.
+        if solver.with_composition:
+            extra_attrs["composition_method"] = COMPOSITION_METHOD
+        if not solver.with_temperature:
+            extra_attrs["energy_equation"] = ENERGY_OFF
         return grid_dataset(
             scene=problem.scene,
             solver=SOLVER_NAME,
@@ -111,20 +132,12 @@ class ProjectionRun:
             times=np.asarray(record.times, dtype=np.float64),
             x=problem.x,
             y=problem.y,
-            fields=record.stacked(FIELDS, (problem.ny, problem.nx)),
+            fields=record.stacked(self.names, (problem.ny, problem.nx)),
             t_diag=np.asarray(record.t_diag, dtype=np.float64),
             diagnostics=diagnostics,
             # build: the solver's set-up; solve: the run on the driver after it.
             timings={"build": self.build_seconds, "solve": timings["total"]},
-            extra_attrs={
-                "nx": problem.nx,
-                "ny": problem.ny,
-                "steps": self.step,
-                "stop_reason": stop_reason,
-                "method": METHOD,
-                "dt_note": "dt: the last step ending at t_diag (at t = 0: the first step)",
-                "pressure_time": "p is p^{n-1/2}, half a step behind u, v, T",
-            },
+            extra_attrs=extra_attrs,
         )
 
 

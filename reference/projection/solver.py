@@ -1,7 +1,10 @@
 """ProjectionSolver: the MAC projection method on one grid problem.
 
 Its state, one step (Adams-Bashforth advection, Crank-Nicolson diffusion and
-buoyancy, incremental projection), the step size and the diagnostics.
+buoyancy, incremental projection; the composition's SSP Runge-Kutta step when the
+scene has one), the step size and the diagnostics. What a scene does not need is not
+computed: no composition without [[composition]], no energy equation when the
+temperature cannot change.
 """
 
 from __future__ import annotations
@@ -12,12 +15,15 @@ from typing import Any
 
 import numpy as np
 
-from reference.grid import GridProblem, require
+from reference.grid import GridProblem, composition_diagnostics, require
+from reference.projection.composition import CompositionTransport, composition_step_limit
 from reference.projection.mac_kernels import (
+    buoyancy_field_kernel,
     divergence_kernel,
     fill_temperature_ghosts,
     fill_velocity_ghosts,
     max_abs,
+    max_abs_difference,
     momentum_rhs_kernel,
     padded_divergence_kernel,
     project_kernel,
@@ -68,17 +74,23 @@ class ProjectionSolver:
 
     State (read-only views): T and P at cell centres, shape (ny, nx); U on the
     interior vertical faces, shape (ny, nx - 1); V on the interior horizontal
-    faces, shape (ny - 1, nx). The wall faces carry zero normal velocity. Inside,
+    faces, shape (ny - 1, nx); C at cell centres when the scene has composition
+    (None otherwise). The wall faces carry zero normal velocity. Inside,
     the fields are stored padded with their wall and ghost values (see
-    mac_kernels), double-buffered, so that a step allocates nothing: T, U and V are
+    mac_kernels), double-buffered, so that a step allocates nothing: T, U, V and C are
     views into the current buffer, which the step after next overwrites (copy to keep).
     """
 
     def __init__(self, problem: GridProblem, options: Mapping[str, Any] | None = None) -> None:
-        require(problem.scene, SOLVER_NAME, composition=False)
+        require(problem.scene, SOLVER_NAME)
         self.problem = problem
         self.options = check_options(options)
         scene = problem.scene
+        needs = scene.needs()
+        # A uniform temperature between insulated walls (or walls at that temperature)
+        # cannot change: no energy equation, T stays its initial value exactly.
+        self.with_temperature = needs.temperature
+        self.with_composition = needs.composition
         nx, ny = problem.nx, problem.ny
         self.hx, self.hy = problem.dx, problem.dy
         self.Pr = float(scene.Pr)
@@ -118,10 +130,14 @@ class ProjectionSolver:
             face_axis(ny, self.hy),
             method,
         )
-        self.T_solver = SeparableSolver(
-            cell_axis(nx, self.hx, fixed["left"], fixed["right"]),
-            cell_axis(ny, self.hy, fixed["bottom"], fixed["top"]),
-            method,
+        self.T_solver = (
+            SeparableSolver(
+                cell_axis(nx, self.hx, fixed["left"], fixed["right"]),
+                cell_axis(ny, self.hy, fixed["bottom"], fixed["top"]),
+                method,
+            )
+            if self.with_temperature
+            else None
         )
         self.p_solver = SeparableSolver(
             cell_axis(nx, self.hx, False, False), cell_axis(ny, self.hy, False, False), method
@@ -139,6 +155,18 @@ class ProjectionSolver:
         self._Vf = [np.zeros((ny + 1, nx + 2)) for _ in range(2)]
         self._Tg[0][1:-1, 1:-1] = problem.initial_T()
         fill_temperature_ghosts(self._Tg[0], self.T_ghost, self._T_ghost_value)
+        # Composition: C and the buoyancy field T - B C (padded like T, double-buffered),
+        # which then takes T's place in the momentum step; and how fast the Courant
+        # number of the velocity grew over the last step (the composition's step rule).
+        self.composition: CompositionTransport | None = None
+        self.buoyancy_ratio = float(scene.buoyancy_ratio)
+        self._rate_growth = 0.0
+        if self.with_composition:
+            self.composition = CompositionTransport(problem.initial_C(), self.hx, self.hy)
+            self._Bg = [np.zeros((ny + 2, nx + 2)) for _ in range(2)]
+            buoyancy_field_kernel(
+                self._Tg[0], self.composition.padded, self.buoyancy_ratio, self._Bg[0]
+            )
         self._div = np.zeros((ny, nx))
         self._phi = np.zeros((ny, nx))
         self._speed = (0.0, 0.0)  # max |u|, max |v| of the current velocity
@@ -152,9 +180,9 @@ class ProjectionSolver:
         self._dt_history: list[float] = []
         # Initial pressure: the projection of the initial buoyancy (u = 0 at t = 0), so
         # that the incremental projection starts from a consistent pressure.
-        T = self.T
+        b = self._buoyancy_field()
         force = np.zeros((ny + 1, nx))
-        force[1:-1] = self.buoyancy * 0.5 * (T[:-1] + T[1:])
+        force[1:-1] = self.buoyancy * 0.5 * (b[:-1] + b[1:])
         self.P = self.p_solver.poisson(np.ascontiguousarray((force[1:] - force[:-1]) / self.hy))
 
     # -- state views
@@ -170,13 +198,25 @@ class ProjectionSolver:
     def V(self) -> np.ndarray:
         return self._Vf[0][1:-1, 1:-1]
 
+    @property
+    def C(self) -> np.ndarray | None:
+        return None if self.composition is None else self.composition.C
+
+    def _buoyancy_field(self) -> np.ndarray:
+        """What Pr Ra multiplies on the cells now: T - B C with composition, else T."""
+        return self.T if self.composition is None else self._Bg[0][1:-1, 1:-1]
+
     # -- time step
     def advective_rate(self) -> float:
         """max|u| / dx + max|v| / dy of the current state: dt times this is the Courant number."""
         return self._speed[0] / self.hx + self._speed[1] / self.hy
 
     def stable_dt(self) -> float:
-        """The advective step limit; before anything moves, a limit from the buoyancy."""
+        """The advective step limit; before anything moves, a limit from the buoyancy.
+
+        With composition also the bound of its limited scheme (composition_step_limit):
+        the cfl option (0.6 by default) exceeds that scheme's TVD limit of 1/2.
+        """
         cfl = self.options["cfl"]
         rate = self.advective_rate()
         if not math.isfinite(rate):
@@ -186,12 +226,14 @@ class ProjectionSolver:
             )
         if rate > 0.0:
             dt = cfl / rate
+            if self.composition is not None:
+                dt = min(dt, composition_step_limit(rate, self._rate_growth))
         else:
             # From rest u grows as f t; cfl sqrt(2 h / f) is the step in which it would
             # cross cfl cells. The start-up is resolved with a 100 times smaller first
             # step, grown by dt_growth per step (measured on hot_blob at 100 x 100: a full
             # first step makes the T error at t = 0.005 four times larger).
-            force = self.buoyancy * float(np.ptp(self.T))
+            force = self.buoyancy * float(np.ptp(self._buoyancy_field()))
             h = min(self.hx, self.hy)
             dt = START_FRACTION * cfl * math.sqrt(2.0 * h / force) if force > 0.0 else math.inf
         if self._dt_target is not None:
@@ -211,17 +253,30 @@ class ProjectionSolver:
         adv_T, adv_u, adv_v = history[-1]  # the oldest terms: overwritten by this step's
         old, old2 = history[0], history[1 if self._ab_order > 2 else 0]
 
-        # Temperature: (I - dt/2 L) T1 = T0 + dt (-AB adv + L T0 / 2 + wall term).
-        temperature_rhs_kernel(
-            T_old, U_old, V_old, old[0], old2[0], ab, dt * self._T_wall_rate, hx, hy, dt,
-            adv_T, T_new,
-        )  # fmt: skip
-        self.T_solver.helmholtz(T_new[1:-1, 1:-1], 0.5 * dt)
-        fill_temperature_ghosts(T_new, self.T_ghost, self._T_ghost_value)
+        if self.with_temperature:
+            # Temperature: (I - dt/2 L) T1 = T0 + dt (-AB adv + L T0 / 2 + wall term).
+            temperature_rhs_kernel(
+                T_old, U_old, V_old, old[0], old2[0], ab, dt * self._T_wall_rate, hx, hy, dt,
+                adv_T, T_new,
+            )  # fmt: skip
+            self.T_solver.helmholtz(T_new[1:-1, 1:-1], 0.5 * dt)
+            fill_temperature_ghosts(T_new, self.T_ghost, self._T_ghost_value)
+        else:
+            T_new = T_old  # T cannot change
 
-        # Momentum, with the buoyancy at t + dt/2 (mean of T0 and T1 on the v faces).
+        # The buoyancy field at the step's ends: T, or T - B C once C has been advanced
+        # over the step (its stage velocities extrapolated from u^n and u^(n-1), which the
+        # momentum step below has not yet overwritten).
+        b_old, b_new = T_old, T_new
+        if self.composition is not None:
+            extrapolation = 0.0 if self.dt_previous is None else dt / self.dt_previous
+            self.composition.step(dt, U_old, V_old, U_new, V_new, extrapolation)
+            b_old, b_new = self._Bg
+            buoyancy_field_kernel(T_new, self.composition.padded, self.buoyancy_ratio, b_new)
+
+        # Momentum, with the buoyancy at t + dt/2 (mean of the old and new field on the v faces).
         momentum_rhs_kernel(
-            U_old, V_old, self.P, T_old, T_new, old[1], old2[1], old[2], old2[2], ab, hx, hy,
+            U_old, V_old, self.P, b_old, b_new, old[1], old2[1], old[2], old2[2], ab, hx, hy,
             dt, Pr, self.buoyancy, adv_u, adv_v, U_new, V_new,
         )  # fmt: skip
         self.u_solver.helmholtz(U_new[1:-1, 1:-1], 0.5 * Pr * dt)
@@ -239,7 +294,12 @@ class ProjectionSolver:
 
         # The ghosts are +-(interior values) and the walls zero: the max is the interior's.
         self._speed = (max_abs(U_new), max_abs(V_new))
-        self._Tg.reverse()
+        if self.composition is not None:
+            change = max_abs_difference(U_new, U_old) / hx + max_abs_difference(V_new, V_old) / hy
+            self._rate_growth = change / dt
+            self._Bg.reverse()
+        if self.with_temperature:
+            self._Tg.reverse()
         self._Uf.reverse()
         self._Vf.reverse()
         self._adv_history = [history[-1], *history[:-1]]
@@ -302,6 +362,8 @@ class ProjectionSolver:
                 tw = float(problem.wall(name).temperature)
                 out[f"nusselt_{name}"] = -(wall_sums[k] / n - 8.0 * tw) / (3.0 * h)
         out["divergence_rms"] = math.sqrt(div2_sum / (problem.nx * problem.ny))
+        if self.composition is not None:
+            out.update(composition_diagnostics(problem, self.composition.C))
         return out
 
     def face_velocity(self) -> tuple[np.ndarray, np.ndarray]:

@@ -16,7 +16,7 @@ import pytest
 import reference.projection as projection
 import reference.projection.separable as separable
 from mps.scene import SceneError, load_scene, loads_scene
-from reference.grid import UnsupportedScene, grid_diagnostics, grid_problem
+from reference.grid import grid_diagnostics, grid_problem
 from reference.projection import ProjectionOptionError, ProjectionSolver, run_projection
 from tests.analytic_scenes import scene_text
 
@@ -173,9 +173,11 @@ diagnostics_interval = 0.005
     assert 0.0 <= float(ds.T.min()) and float(ds.T.max()) <= 1.0 + 1e-9
 
 
-def test_composition_is_refused_by_name():
-    with pytest.raises(UnsupportedScene, match="composition"):
-        run_projection(load_scene("heavy_layer"), 16, progress=False)
+def test_composition_is_computed():
+    # Composition is no longer refused (tests/verification/test_projection_composition.py).
+    scene = load_scene("heavy_layer", ["time.end=0.002", "time.outputs=[0.0, 0.002]"])
+    ds = run_projection(scene, 16, progress=False)
+    assert ds.C.shape == (2, 16, 16) and "composition_spread_area" in ds
 
 
 @pytest.mark.parametrize(
