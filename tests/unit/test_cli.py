@@ -17,10 +17,10 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
     )
 
 
-def test_scenes_lists_the_four(capsys):
+def test_scenes_lists_the_built_in_ones(capsys):
     assert cli.main(["scenes"]) == 0
     names = [line.split()[0] for line in capsys.readouterr().out.splitlines()]
-    assert names == ["benard", "cavity", "heavy_layer", "hot_blob"]
+    assert names == ["benard", "cavity", "heavy_layer", "hot_blob", "rayleigh_taylor"]
 
 
 def test_show_prints_resolved_toml_with_overrides(capsys):

@@ -23,11 +23,23 @@ def with_overrides(*overrides: str) -> Scene:
     return loads_scene(HOT_BLOB_TEXT, list(overrides))
 
 
-def test_builtin_scenes_are_the_four_of_the_design():
-    assert builtin_scene_names() == ["benard", "cavity", "heavy_layer", "hot_blob"]
+BUILTIN = ["benard", "cavity", "heavy_layer", "hot_blob", "rayleigh_taylor"]
 
 
-@pytest.mark.parametrize("name", ["benard", "cavity", "heavy_layer", "hot_blob"])
+def test_builtin_scenes_are_those_of_the_design_and_the_composition_benchmark():
+    assert builtin_scene_names() == BUILTIN
+
+
+def test_rayleigh_taylor_is_van_keken_case_1a():
+    rt = load_scene("rayleigh_taylor")
+    assert (rt.Lx, rt.Ly, rt.Ra, rt.buoyancy_ratio) == (0.9142, 1.0, 1.0, -1.0)
+    region = rt.composition[0]
+    assert (region.y_max, region.amplitude, region.wavelength) == (0.2, 0.02, 2 * 0.9142)
+    assert not rt.needs().temperature  # no energy equation
+    assert rt.wall("bottom").velocity == "no-slip" and rt.wall("left").free_slip
+
+
+@pytest.mark.parametrize("name", BUILTIN)
 def test_toml_round_trip_is_exact(name, tmp_path):
     scene = load_scene(name)
     again = loads_scene(scene.to_toml())
@@ -65,6 +77,8 @@ def test_needs_flags_of_each_builtin_scene():
     assert not flags["benard"].composition
     assert flags["heavy_layer"].composition and flags["heavy_layer"].temperature
     assert flags["cavity"].insulated_walls and not flags["cavity"].free_slip_walls
+    rt = flags.pop("rayleigh_taylor")  # composition alone drives it: T cannot change
+    assert rt.composition and not rt.temperature and not rt.thermal_buoyancy
     assert all(f.thermal_buoyancy for f in flags.values())
 
 
