@@ -9,8 +9,11 @@ Laplacian (`DiffusionTerm` plus an `ImplicitSourceTerm` pin). Their matrices and
 boundary vectors are taken from FiPy once; the Crank-Nicolson matrices
 I/dt - D/2 L formed from them are factorised once per distinct dt with
 `scipy.sparse.linalg.splu` (FiPy's own LU solver refactorises at every solve:
-234 s at 200 x 200). The explicit parts (advection, gradients, divergence) are
-vectorised numpy on the (ny, nx) cell arrays, which are FiPy's cell order.
+234 s at 200 x 200). The explicit parts of T, u, v (advection, gradients,
+divergence) are vectorised numpy on the (ny, nx) cell arrays, which are FiPy's
+cell order. The composition C is FiPy's throughout: an equation of FiPy terms
+that FiPy builds and solves at every step (`composition`), so it checks the
+projection solver's composition with a scheme written independently of it.
 
 Method (collocated cell-centred finite volume, second order in space and time):
 - temperature and momentum: Crank-Nicolson diffusion, second-order Adams-Bashforth
@@ -23,10 +26,19 @@ Method (collocated cell-centred finite volume, second order in space and time):
   free to round-off), then cell velocities and pressure corrected. The cell
   pressure gradient is central inside and second-order one-sided in the wall
   cells, so a hydrostatic pressure (quadratic for T = y) is balanced exactly;
-- composition C: no diffusion; a TVD scheme (van Leer limiter, or first-order
-  upwind on request) in flux form with two-stage SSP Runge-Kutta, advected by the
-  divergence-free face velocities at t + dt/2. It conserves the integral of C to
-  round-off and keeps 0 <= C <= 1; its numerical diffusion is what comparisons see.
+- composition C: no diffusion; the CellVariable C in
+  `TransientTerm() + VanLeerConvectionTerm(coeff=face velocity) == 0`, the face
+  velocity a rank-1 FaceVariable holding the divergence-free face velocities
+  extrapolated to t + dt/2, no constraint (FiPy's natural zero wall flux). FiPy's
+  TVD terms are explicit only: its face value is the upwind value plus half the
+  limited (monotonised-central) slope times (h - |u| dt), a one-step limited
+  Lax-Wendroff form with its own time correction, so it takes one step with the
+  mid-step velocity, not a Runge-Kutta around it. Option composition_limiter =
+  "upwind" takes the implicit `UpwindConvectionTerm` instead. Measured on
+  heavy_layer at 32 x 32 to t = 0.1 (111 steps): the integral of C kept to 1.5e-16,
+  min C >= 0 exactly, max C 1 + 4.4e-13, which is the coupled face velocities'
+  round-off divergence (1e-13; with a velocity divergence-free to 1.8e-15 FiPy's
+  term keeps max C = 1 exactly); its numerical diffusion is what comparisons see.
 - time step: dt = (event interval) / k, k from the ladder 1, 2, 3, 4, 6, 8, 12, ...,
   the smallest that keeps the advective Courant number max(|u|/dx + |v|/dy) dt,
   extrapolated to the end of the step, <= cfl. Every output and diagnostics time
@@ -37,12 +49,25 @@ Measured on 2026-12-14 (2 cores shared with other jobs, load 2-4): hot_blob to
 t = 0.005 at 200 x 200 in 20-41 s (500 steps, 3 factorisations); RMS difference
 of T from reference.projection at 200 x 200: 2.4e-5.
 
+Measured on 2026-12-17 (load 2.5-3.4 on 2 cores; two runs each), heavy_layer to
+t = 0.1: FiPy's composition step costs 12-13 ms at 32 x 32 and 23-33 ms at 64 x 64
+(the numpy TVD scheme it replaced: 0.7-0.8 and 1.1-1.4 ms); at 64 x 64 about 40 %
+of it is the Python loop over the faces in FiPy's explicit-term assembly
+(fipy.tools.vector.putAdd), the rest FiPy's variable updates, matrix assembly and
+LU solve. The whole run takes 2.8-3.0 s at 32 x 32 and 3.7-5.2 s at 64 x 64 (was
+1.8-2.2 s and 1.0-1.1 s). L1 difference of C from reference.projection at t = 0.1
+(integral of |C - C_projection|): 9.7e-4 at 32 x 32 and 8.6e-4 at 64 x 64 (the
+numpy scheme: 1.15e-3 and 9.8e-4); kinetic energy 199.8 and 206.8 (the numpy
+scheme: 199.3 and 206.5; projection 200.0 and 209.5).
+
 What is FiPy's and what is this project's: FiPy makes the mesh and the variables
 with their wall conditions and assembles the implicit operators' matrices and
-boundary vectors (`operators`, FiPy imported through `fipy_import`). The rest is
-this project's: the Crank-Nicolson matrices and their splu factorisations
-(`operators`), the advection, limiter, gradient and divergence stencils
-(`stencils`), the step with its projection (`solver`), the options (`options`),
+boundary vectors (`operators`, FiPy imported through `fipy_import`), and it
+carries the composition: its convection term, assembly and LU solve (`composition`
+only fills the face velocity and reads C back). The rest is this project's: the
+Crank-Nicolson matrices and their splu factorisations (`operators`), the
+advection, gradient and divergence stencils of T, u, v (`stencils`), the step with
+its projection and the mid-step face velocity (`solver`), the options (`options`),
 and the step ladder and the run on the run driver mps.driver (`run`).
 """
 

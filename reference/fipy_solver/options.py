@@ -5,11 +5,13 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from reference.fipy_solver.composition import COMPOSITION_TERMS
+
 SOLVER_NAME = "fipy"
-COMPOSITION_LIMITERS = ("van_leer", "upwind")
 DEFAULT_OPTIONS: dict[str, Any] = {
     "cfl": 0.5,
     "dt_max": None,
+    # Names FiPy's convection term for C (composition.COMPOSITION_TERMS).
     "composition_limiter": "van_leer",
 }
 
@@ -36,9 +38,11 @@ def resolve_options(options: Mapping[str, Any] | None) -> dict[str, Any]:
         if isinstance(dt_max, bool) or not isinstance(dt_max, (int, float)) or not dt_max > 0.0:
             raise FipyOptionError(f"fipy option dt_max = {dt_max!r}: must be a number > 0 or None")
         merged["dt_max"] = float(dt_max)
-    if merged["composition_limiter"] not in COMPOSITION_LIMITERS:
+    if merged["composition_limiter"] not in COMPOSITION_TERMS:
+        terms = COMPOSITION_TERMS.items()
+        allowed = ", ".join(f"{name} (fipy.{term})" for name, (term, _) in terms)
         raise FipyOptionError(
             f"fipy option composition_limiter = {merged['composition_limiter']!r}: "
-            f"allowed: {', '.join(COMPOSITION_LIMITERS)}"
+            f"allowed: {allowed}"
         )
     return merged

@@ -16,9 +16,16 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from mps.timing import Timer
+from reference.fipy_solver.composition import composition_method
 from reference.fipy_solver.options import SOLVER_NAME, FipyOptionError, resolve_options
 from reference.fipy_solver.solver import FipyBoussinesq
-from reference.grid import GridProblem, grid_diagnostics, grid_problem, require
+from reference.grid import (
+    GridProblem,
+    composition_diagnostics,
+    grid_diagnostics,
+    grid_problem,
+    require,
+)
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -27,11 +34,8 @@ if TYPE_CHECKING:
 
 SCHEME_DESCRIPTION = (
     "collocated FV on fipy.Grid2D; Crank-Nicolson diffusion + AB2 central advection; "
-    "incremental pressure-correction projection with Rhie-Chow face velocities; "
-    "composition: TVD flux form + SSP-RK2, no diffusion"
+    "incremental pressure-correction projection with Rhie-Chow face velocities"
 )
-# Composition diagnostics: the mixed area counts cells with C strictly in this band.
-SPREAD_BAND = (0.05, 0.95)
 # A step whose Courant number exceeds this has blown up (the step rule aims at cfl <= 1).
 UNSTABLE_COURANT = 2.0
 
@@ -123,7 +127,8 @@ class FipyRun:
         is None: the driver refuses it, run_control being empty)."""
         solver = self.solver
         interval = float(hard_stop - self._t)
-        # Limited composition fluxes of nearly pure cells underflow harmlessly to zero.
+        # In FiPy's composition solve the fluxes and residual squares of nearly pure
+        # cells (C down to 1e-300) underflow harmlessly to zero.
         with np.errstate(under="ignore"):
             rate = solver.advective_rate()
             if self._t > 0.0:
@@ -164,15 +169,9 @@ class FipyRun:
 
     def diagnostics(self) -> dict[str, float]:
         solver, problem = self.solver, self.problem
-        with np.errstate(under="ignore"):
-            row = grid_diagnostics(problem, solver.u, solver.v, solver.T)
-            if solver.with_composition:
-                C = solver.C
-                mixed = (C > SPREAD_BAND[0]) & (C < SPREAD_BAND[1])
-                row["composition_spread_area"] = float(np.count_nonzero(mixed)) * (
-                    problem.dx * problem.dy
-                )
-                row["composition_max"] = float(np.max(C))
+        row = grid_diagnostics(problem, solver.u, solver.v, solver.T)
+        if solver.with_composition:
+            row.update(composition_diagnostics(problem, solver.C))
         row["dt"] = self._dt
         return row
 
@@ -215,6 +214,18 @@ class FipyRun:
                 "pressure_time": "p is the incremental-projection pressure at t - dt/2, mean zero",
             }
         )
+        extra_attrs = {
+            "steps": self.step,
+            "stop_reason": stop_reason,
+            "factorisations": solver.factorisations(),
+            "factorisation_seconds": factor_seconds,
+            "max_courant": self.max_courant,
+            "final_divergence_max": solver.divergence_max() if solver.with_flow else 0.0,
+        }
+        # Only what a scene needs is named, so the attributes of the other runs are unchanged.
+        if solver.with_composition:
+            extra_attrs["composition_method"] = composition_method(self.opts["composition_limiter"])
+            extra_attrs["composition_seconds"] = solver.composition_seconds
         return grid_dataset(
             scene=problem.scene,
             solver=SOLVER_NAME,
@@ -226,14 +237,7 @@ class FipyRun:
             t_diag=np.asarray(record.t_diag, dtype=np.float64),
             diagnostics=diagnostics,
             timings={"build": self.build_seconds + moved, "solve": timings["total"] - moved},
-            extra_attrs={
-                "steps": self.step,
-                "stop_reason": stop_reason,
-                "factorisations": solver.factorisations(),
-                "factorisation_seconds": factor_seconds,
-                "max_courant": self.max_courant,
-                "final_divergence_max": solver.divergence_max() if solver.with_flow else 0.0,
-            },
+            extra_attrs=extra_attrs,
         )
 
 

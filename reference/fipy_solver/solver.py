@@ -1,7 +1,8 @@
 """FipyBoussinesq: the state of the FiPy reference and its time step.
 
-Crank-Nicolson diffusion with AB2 advection for T, u and v, the TVD composition step,
-and the incremental pressure-correction projection with Rhie-Chow face velocities.
+Crank-Nicolson diffusion with AB2 advection for T, u and v, the composition step with
+FiPy's convection term (`composition`), and the incremental pressure-correction
+projection with Rhie-Chow face velocities.
 """
 
 from __future__ import annotations
@@ -11,14 +12,9 @@ from typing import Any
 
 import numpy as np
 
+from reference.fipy_solver.composition import FipyComposition
 from reference.fipy_solver.operators import CrankNicolson, Operators, factorise, same_operator
-from reference.fipy_solver.stencils import (
-    advect_composition,
-    advection,
-    cell_gradient,
-    divergence,
-    face_gradient,
-)
+from reference.fipy_solver.stencils import advection, cell_gradient, divergence, face_gradient
 from reference.grid import GridProblem
 
 
@@ -46,6 +42,13 @@ class FipyBoussinesq:
         self.fx = np.zeros((ny, nx + 1))
         self.fy = np.zeros((ny + 1, nx))
         self.pressure_seconds = 0.0
+        # C moves only with the flow; without flow it keeps its initial value.
+        self.composition = (
+            FipyComposition(self.ops.mesh, self.C, opts["composition_limiter"])
+            if self.with_composition and self.with_flow
+            else None
+        )
+        self.composition_seconds = 0.0
         self.previous: dict[str, Any] | None = None  # advection terms and fluxes of step n-1
         self.dt_previous: float | None = None
         if self.with_temperature:
@@ -106,12 +109,13 @@ class FipyBoussinesq:
             source = -self._ab2("adv_T", adv_T, weight) if adv_T is not None else 0.0 * self.T
             saved["adv_T"] = adv_T
             self.T = self.heat.step(self.T, source, dt)
-        if self.with_composition and self.with_flow:
+        if self.composition is not None:
+            start = time.perf_counter()
+            # The face velocity at t + dt/2, extrapolated from the last two projections.
             fx_half = self._ab2("fx", self.fx, weight)
             fy_half = self._ab2("fy", self.fy, weight)
-            self.C = advect_composition(
-                self.C, fx_half, fy_half, dt, (dx, dy), self.opts["composition_limiter"]
-            )
+            self.C = self.composition.step(fx_half, fy_half, dt)
+            self.composition_seconds += time.perf_counter() - start
         if self.with_flow:
             self._momentum_and_projection(dt, weight, saved, T_old, C_old)
         self.previous = saved

@@ -84,11 +84,12 @@ def _blob_with_heavy_layer():
 def test_composition_bounded_conserved_and_less_diffused_by_tvd():
     """The hot blob (max speed ~170) stirs a heavy layer y < 0.15 for 250 steps.
 
-    Measured at 32 x 32: max C = 1 exactly, min C = -2e-83, relative change of
-    the integral of C 1.8e-16; mixed area (0.05 < C < 0.95) 0.094 with the van
-    Leer limiter, 0.158 with first-order upwind. Bounds: C within [0, 1] to
-    1e-12 and the integral to 1e-12 (round-off), the TVD mixed area at most
-    0.8 of upwind's.
+    C is carried by FiPy's terms: fipy.VanLeerConvectionTerm (explicit) by default,
+    fipy.UpwindConvectionTerm (implicit) for composition_limiter = "upwind".
+    Measured at 32 x 32: max C = 1 exactly, min C = 0 exactly, relative change of
+    the integral of C 1.2e-15; mixed area (0.05 < C < 0.95) 0.0879 with the van
+    Leer term, 0.1582 with upwind. Bounds: C within [0, 1] to 1e-12 and the
+    integral to 1e-12 (round-off), the TVD mixed area at most 0.8 of upwind's.
     """
     scene = _blob_with_heavy_layer()
     ds = run_fipy(scene, 32, progress=False)
@@ -98,8 +99,8 @@ def test_composition_bounded_conserved_and_less_diffused_by_tvd():
     drift = float(np.max(np.abs(total - total[0])) / total[0])
     spread, spread_upwind = (float(d.composition_spread_area[-1]) for d in (ds, upwind))
     print(
-        f"C in [{C.min():.3e}, {C.max():.17g}], drift {drift:.3e}, spread {spread:.3f} "
-        f"(upwind {spread_upwind:.3f})"
+        f"C in [{C.min():.3e}, {C.max():.17g}], drift {drift:.3e}, spread {spread:.4f} "
+        f"(upwind {spread_upwind:.4f})"
     )
     assert C.max() <= 1.0 + 1e-12 and C.min() >= -1e-12
     assert float(ds.composition_max.max()) <= 1.0 + 1e-12
@@ -145,7 +146,11 @@ def test_insulated_free_slip_box_conserves_heat():
         ({"cfl": 0.0}, "cfl = 0.0"),
         ({"cfl": 1.5}, "cfl = 1.5"),
         ({"dt_max": -1.0}, "dt_max = -1.0"),
-        ({"composition_limiter": "superbee"}, "composition_limiter = 'superbee'"),
+        (
+            {"composition_limiter": "superbee"},
+            r"composition_limiter = 'superbee': allowed: van_leer \(fipy.VanLeerConvectionTerm\), "
+            r"upwind \(fipy.UpwindConvectionTerm\)",
+        ),
         ({"courant": 0.5}, "'courant' = 0.5: unknown"),
     ],
 )
