@@ -161,8 +161,9 @@ def test_heavy_layer_run_matches_fipy_and_its_run_file():
     """The run file has C and FiPy's composition diagnostics; KE(t = 0.1) near FiPy's.
 
     Measured (heavy_layer, its diagnostics interval 1e-3, to t = 0.1; projection vs
-    FiPy at the same grid): kinetic energy 199.98 vs 199.28 at 32 x 32 (0.35 %), 209.5
-    vs 206.5 at 64 (1.4 %), 125.8 vs 124.2 at 128 (1.3 %); KE grows about sevenfold per
+    FiPy at the same grid, FiPy carrying C with its own VanLeerConvectionTerm): kinetic
+    energy 199.98 vs 199.76 at 32 x 32 (0.1 %), 209.5 vs 206.77 at 64 (1.3 %); with
+    FiPy's earlier hand-written scheme 125.8 vs 124.2 at 128 (1.3 %); KE grows about sevenfold per
     0.01 here, so a small difference in the start of convection is a large one in KE.
     Bound: 5 %, over three times the difference of the two schemes at the finer grids.
     (Before t ~ 0.06 FiPy's collocated grid has start-up velocities the MAC grid does
