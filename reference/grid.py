@@ -9,7 +9,9 @@ Diagnostics of cell-centred fields are defined here once for all references.
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -181,3 +183,34 @@ def grid_diagnostics(
         out["heat_content"] = heat_content(problem, T)
         out.update(wall_nusselt(problem, T))
     return out
+
+
+def recorded_grid_run(
+    problem: GridProblem,
+    solver: str,
+    options: Any,
+    record: Any,
+    field_names: Sequence[str],
+    diagnostics: Any,
+    timings: Any,
+    extra_attrs: Any,
+):
+    """The grid run dataset (mps.io.grid_dataset) of what the run driver recorded
+    (mps.driver.Record): the snapshots of `field_names` on the problem's cells at the
+    record's times, and the given diagnostics, timings and attributes. One translation
+    for every grid solver's adapter."""
+    from mps.io import grid_dataset  # xarray is loaded only when a run is made
+
+    return grid_dataset(
+        scene=problem.scene,
+        solver=solver,
+        options=options,
+        times=np.asarray(record.times, dtype=np.float64),
+        x=problem.x,
+        y=problem.y,
+        fields=record.stacked(tuple(field_names), (problem.ny, problem.nx)),
+        t_diag=np.asarray(record.t_diag, dtype=np.float64),
+        diagnostics=diagnostics,
+        timings=timings,
+        extra_attrs=extra_attrs,
+    )

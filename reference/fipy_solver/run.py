@@ -24,6 +24,7 @@ from reference.grid import (
     composition_diagnostics,
     grid_diagnostics,
     grid_problem,
+    recorded_grid_run,
     require,
 )
 
@@ -186,7 +187,6 @@ class FipyRun:
         return dict(self.opts)
 
     def dataset(self, record: Record, stop_reason: str, timings: Mapping[str, float]) -> xr.Dataset:
-        from mps.io import grid_dataset
 
         problem, solver = self.problem, self.solver
         diagnostics = {
@@ -226,18 +226,15 @@ class FipyRun:
         if solver.with_composition:
             extra_attrs["composition_method"] = composition_method(self.opts["composition_limiter"])
             extra_attrs["composition_seconds"] = solver.composition_seconds
-        return grid_dataset(
-            scene=problem.scene,
-            solver=SOLVER_NAME,
-            options=recorded_options,
-            times=np.asarray(record.times, dtype=np.float64),
-            x=problem.x,
-            y=problem.y,
-            fields=record.stacked(self.names, (problem.ny, problem.nx)),
-            t_diag=np.asarray(record.t_diag, dtype=np.float64),
-            diagnostics=diagnostics,
-            timings={"build": self.build_seconds + moved, "solve": timings["total"] - moved},
-            extra_attrs=extra_attrs,
+        return recorded_grid_run(
+            problem,
+            SOLVER_NAME,
+            recorded_options,
+            record,
+            self.names,
+            diagnostics,
+            {"build": self.build_seconds + moved, "solve": timings["total"] - moved},
+            extra_attrs,
         )
 
 

@@ -17,10 +17,9 @@ import numpy as np
 import xarray as xr
 
 from mps import driver
-from mps.io import grid_dataset
 from mps.scene_model import Scene
 from mps.timing import Timer
-from reference.grid import GridProblem, grid_problem
+from reference.grid import GridProblem, grid_problem, recorded_grid_run
 from reference.projection.composition import COMPOSITION_METHOD
 from reference.projection.options import SOLVER_NAME, ProjectionOptionError
 from reference.projection.solver import ProjectionSolver
@@ -125,19 +124,16 @@ class ProjectionRun:
             extra_attrs["composition_method"] = COMPOSITION_METHOD
         if not solver.with_temperature:
             extra_attrs["energy_equation"] = ENERGY_OFF
-        return grid_dataset(
-            scene=problem.scene,
-            solver=SOLVER_NAME,
-            options=solver.options,
-            times=np.asarray(record.times, dtype=np.float64),
-            x=problem.x,
-            y=problem.y,
-            fields=record.stacked(self.names, (problem.ny, problem.nx)),
-            t_diag=np.asarray(record.t_diag, dtype=np.float64),
-            diagnostics=diagnostics,
+        return recorded_grid_run(
+            problem,
+            SOLVER_NAME,
+            solver.options,
+            record,
+            self.names,
+            diagnostics,
             # build: the solver's set-up; solve: the run on the driver after it.
-            timings={"build": self.build_seconds, "solve": timings["total"]},
-            extra_attrs=extra_attrs,
+            {"build": self.build_seconds, "solve": timings["total"]},
+            extra_attrs,
         )
 
 

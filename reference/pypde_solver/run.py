@@ -19,10 +19,9 @@ import numpy as np
 import xarray as xr
 
 from mps import driver
-from mps.io import grid_dataset
 from mps.scene_model import Scene
 from mps.timing import Timer
-from reference.grid import GridProblem, grid_diagnostics, grid_problem, require
+from reference.grid import GridProblem, grid_diagnostics, grid_problem, recorded_grid_run, require
 from reference.pypde_solver.equation import make_pde_class
 from reference.pypde_solver.options import SOLVER_NAME, PypdeOptionError, check_options
 
@@ -193,19 +192,16 @@ class PypdeRun:
         names = sorted(record.diagnostics)
         recorded_options = dict(self.opts)
         recorded_options["dt"] = self.dt
-        return grid_dataset(
-            scene=problem.scene,
-            solver=SOLVER_NAME,
-            options=recorded_options,
-            times=np.asarray(record.times, dtype=np.float64),
-            x=problem.x,
-            y=problem.y,
-            fields=record.stacked(("u", "v", "T", "p"), (problem.ny, problem.nx)),
-            t_diag=np.asarray(record.t_diag, dtype=np.float64),
-            diagnostics={name: np.asarray(record.diagnostics[name]) for name in names},
+        return recorded_grid_run(
+            problem,
+            SOLVER_NAME,
+            recorded_options,
+            record,
+            ("u", "v", "T", "p"),
+            {name: np.asarray(record.diagnostics[name]) for name in names},
             # build: the equation, its Numba kernels and py-pde's stepper; solve: the run.
-            timings={"build": self.build_seconds, "solve": timings["total"]},
-            extra_attrs={
+            {"build": self.build_seconds, "solve": timings["total"]},
+            {
                 "pressure": PRESSURE_NOTE,
                 "formulation": "vorticity-streamfunction, cell-centred, py-pde CartesianGrid",
                 "time_step": self.dt,
