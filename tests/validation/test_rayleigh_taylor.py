@@ -35,8 +35,8 @@ def first_overturn(overrides: list[str], grid: int):
 
 
 def test_projection_64_reproduces_the_published_first_peak():
-    # Measured 2026-12-17: 0.0031243 at t = 206.82 on 59 x 64 cells (+0.8 %, -1.0 %); at
-    # 128 cells per unit the peak is 0.0031246 (converged in value to 0.01 %).
+    # Measured 2026-12-17 at the scene's Pr = 1: 0.0031221 at t = 207.20 on 59 x 64 cells
+    # (+0.7 %, -0.9 %); at Pr = 1000 it was 0.0031243 at t = 206.82.
     ds = first_overturn([], 64)
     value, time = first_peak(ds)
     assert value == pytest.approx(PUBLISHED_PEAK, rel=PUBLISHED_SPREAD)
@@ -47,8 +47,8 @@ def test_projection_64_reproduces_the_published_first_peak():
 
 
 def test_the_benchmark_is_infinite_prandtl_at_the_scene_s_pr():
-    # Inertia is negligible at Pr = 1000: the first peak moves by less than 0.1 % from
-    # Pr = 1e3 to 1e4 and 1e5 (measured at 64 cells per unit with steps of 0.25: 0.00311723,
-    # 0.00311789, 0.00311895; at 32 with this scene's steps: 0.0033024, 0.0033035, 0.0033033).
-    peaks = [first_peak(first_overturn([f"physics.Pr={pr}"], 32))[0] for pr in (1e3, 1e4, 1e5)]
+    # Inertia is negligible at the scene's Pr = 1: the first peak moves by less than 0.1 %
+    # from Pr = 1 to 10 and 100 (measured at 32 cells per unit with this scene's steps:
+    # 0.00328773, 0.00328946, 0.00328967, a spread of 0.06 %).
+    peaks = [first_peak(first_overturn([f"physics.Pr={pr}"], 32))[0] for pr in (1.0, 10.0, 100.0)]
     assert max(peaks) / min(peaks) - 1.0 < 1e-3
