@@ -354,7 +354,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("study", help="run a study")
     p.add_argument(
         "study",
-        choices=("arrangement", "heavy_layer", "convergence", "pareto", "stability", "variants"),
+        choices=(
+            "arrangement",
+            "heavy_layer",
+            "composition",
+            "convergence",
+            "pareto",
+            "stability",
+            "variants",
+        ),
     )
     p.add_argument("--quick", action="store_true")
     p.add_argument("--scheduler", help="dask.distributed scheduler address (default: local pool)")

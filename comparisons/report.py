@@ -39,7 +39,14 @@ from mps.io import atomic_write_text
 from mps.provenance import code_version, library_versions, machine
 
 REPORT_DIR = Path(__file__).resolve().parent.parent / "reports"
-OPTIONAL_STUDIES = ("heavy_layer", "convergence", "pareto", "stability", "variants")
+OPTIONAL_STUDIES = (
+    "heavy_layer",
+    "composition",
+    "convergence",
+    "pareto",
+    "stability",
+    "variants",
+)
 
 
 def interpolation_section(quick: bool, out_dir: Path) -> StudyResult:

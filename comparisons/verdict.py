@@ -383,38 +383,88 @@ def variants_verdict(n: dict[str, Any]) -> Verdict:
     return Verdict("; ".join(parts), floor_text, "; ".join(answers))
 
 
-def _compared(count: int, other: int) -> str:
-    return "same" if count == other else ("fewer" if count < other else "more")
-
-
 def heavy_layer_verdict(n: dict[str, Any]) -> Verdict:
-    """The heavy layer's kinetic-energy maxima after the first, and where the heavy fluid
-    ends, per run (MPS and FiPy), at the study's one resolution."""
-    p = n["plan"]
-    final = n["heavy_final"]
-    maxima = n["maxima"]
-    if not final:
-        raise KeyError("heavy_final")
-    later = {label: max(len(maxima.get(label, [])) - 1, 0) for label in final}
-    number = (
-        f"kinetic-energy maxima after the first, to t = {p.end_time:g}: "
-        + ", ".join(f"{label} {c}" for label, c in later.items())
-        + "; heavy fluid's mean height at the end: "
-        + ", ".join(f"{label} {h['mean_height']:.3f}" for label, h in final.items())
-    )
-    floor_text = (
-        f"not a converged measure: one resolution (MPS N = {p.particles}, FiPy {p.grid} x "
-        f"{p.grid}); maxima by prominence >= {PEAK_PROMINENCE:g}x the series' largest"
-    )
-    fipy = next((label for label in later if label.startswith("fipy")), None)
-    mps = [label for label in later if label != fipy]
-    if fipy is not None:
-        answer = f"Against FiPy's {later[fipy]} later maxima: " + ", ".join(
-            f"{label} {later[label]} ({_compared(later[label], later[fipy])})" for label in mps
+    """The heavy layer's converged measures first (the first kinetic-energy maximum and the
+    heavy fraction above the layer at t = 0.2, FiPy on its ladder against MPS), then the
+    seed's finding of two sudden later maxima, as a count labelled by whether FiPy's two
+    finest levels agree on it."""
+    c = n.get("converged")
+    if not c or not c["rows"]:
+        raise KeyError("converged")
+    rows = {r["run"]: r for r in c["rows"]}
+    fipy = [r for label, r in rows.items() if label.startswith("fipy")]
+    mps = [r for label, r in rows.items() if not label.startswith("fipy")]
+    if not fipy:
+        raise KeyError("FiPy levels")
+    finest = fipy[-1]
+
+    def first(r: dict[str, Any]) -> str:
+        return (
+            f"t = {format_number(r['first_max_time'], '.3f')}, KE "
+            f"{format_number(r['first_max_kinetic_energy'], '.4g')}"
         )
-    else:
-        answer = "FiPy did not run: " + ", ".join(f"{label} {later[label]}" for label in mps)
-    answer += "; counts at one resolution, not yet a converged answer"
+
+    number = (
+        f"first kinetic-energy maximum: {finest['run']} {first(finest)}; "
+        + "; ".join(f"{r['run']} {first(r)}" for r in mps)
+        + f". Heavy fraction above y = 0.1 at t = 0.2: {finest['run']} "
+        f"{format_number(finest.get('fraction_above@0.2'), '.3f')}; "
+        + "; ".join(f"{r['run']} {format_number(r.get('fraction_above@0.2'), '.3f')}" for r in mps)
+    )
+    labels = c["labels"]
+    floor_text = (
+        f"FiPy levels {', '.join(r['run'] for r in fipy)}: first maximum's value "
+        f"{labels['first_max_kinetic_energy']}; maxima after the first "
+        f"{labels['maxima_after_first']}; MPS at one count"
+    )
+    later = ", ".join(f"{r['run']} {r['maxima_after_first']:.0f}" for r in (*mps, finest))
+    reference_ke = finest["first_max_kinetic_energy"]
+    errors = [
+        f"{r['run']} {abs(r['first_max_kinetic_energy'] / reference_ke - 1):.0%}"
+        for r in mps
+        if math.isfinite(r["first_max_kinetic_energy"])
+    ]
+    answer = (
+        "First maximum's kinetic energy off FiPy's finest level by: "
+        + (", ".join(errors) or "-")
+        + f". The seed's two sudden later maxima: counts {later} "
+        + f"(prominence >= {PEAK_PROMINENCE:g}x the largest; FiPy's levels: "
+        + f"{labels['maxima_after_first']})"
+    )
+    return Verdict(number, floor_text, answer)
+
+
+def composition_verdict(n: dict[str, Any]) -> Verdict:
+    """Rayleigh-Taylor: the first vrms maximum of the finest run of each solver series against
+    the converged reference, and the equal-run-time answer for the C L1 difference."""
+    ref = n["reference"]
+    rows = n["rows"]
+    if not rows:
+        raise KeyError("rows")
+    finest: dict[str, dict[str, Any]] = {}
+    for r in rows:
+        if r["series"] not in finest or r["resolution"] > finest[r["series"]]["resolution"]:
+            finest[r["series"]] = r
+    number = (
+        f"first vrms maximum: reference {ref['first_peak']:.4g} at t = "
+        f"{ref['first_peak_time']:.1f} ({ref['first_peak_is']}); "
+        + "; ".join(
+            f"{r['label']} {format_number(r['first_peak'], '.3g')} at t = "
+            f"{format_number(r['first_peak_time'], '.0f')} "
+            f"({format_number(r.get('error first_peak'), '+.0%')})"
+            for r in finest.values()
+        )
+    )
+    floors = ", ".join(
+        f"{r['label']} {format_number(r.get('C_floor'), '.1e')}" for r in finest.values()
+    )
+    first_status = ref["scalars"].get("first_max_vrms", {}).get("status", "-")
+    floor_text = (
+        f"reference levels {format_counts(ref['levels'])}: first maximum {first_status}; "
+        f"C L1 floors (each run's own on the exact initial C): {floors}"
+    )
+    answer = "C L1 at t = 300: " + n["answer"].get("C_l1@300", "-")
+    answer += ". First maximum: " + n["answer"].get("first_peak", "-")
     return Verdict(number, floor_text, answer)
 
 
@@ -438,9 +488,16 @@ VERDICT_QUESTIONS: tuple[tuple[str, tuple[str, ...], Any], ...] = (
     ("(4) Where does MPS break?", ("stability",), lambda s: stability_verdict(s["stability"])),
     ("(5) Which variant helps most?", ("variants",), lambda s: variants_verdict(s["variants"])),
     (
-        "(6) Composition: does MPS show the heavy layer's sudden maxima?",
+        "(6) Composition, heavy layer: does MPS match the converged measures and the seed's "
+        "sudden maxima?",
         ("heavy_layer",),
         lambda s: heavy_layer_verdict(s["heavy_layer"]),
+    ),
+    (
+        "(7) Chemical mixing (Rayleigh-Taylor): at equal run time, which solver is closer to "
+        "the converged reference?",
+        ("composition",),
+        lambda s: composition_verdict(s["composition"]),
     ),
 )
 

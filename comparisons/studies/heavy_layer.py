@@ -40,6 +40,7 @@ from comparisons.store import RunSpec
 from comparisons.studies.common import (
     StudyResult,
     StudySettings,
+    format_number,
     mps_spec,
     read_results,
     study_scene,
@@ -50,9 +51,12 @@ from comparisons.studies.common import (
 from comparisons.studies.failures import failed_records_block
 from comparisons.studies.heavy_layer_numbers import (
     BENARD_REFERENCES,
+    CHAOTIC_WINDOW,
+    EARLY_TIMES,
     HEAVY_HEIGHT,
     PEAK_PROMINENCE,
     STEADY_WINDOW,
+    converged_measures,
     fipy_spread,
     heavy_series,
     kinetic_energy_maxima,
@@ -62,6 +66,7 @@ from comparisons.studies.heavy_layer_numbers import (
     steady_values,
     wall_time,
 )
+from comparisons.studies.measures import AGREEMENT, agreement_label
 from mps.io import KIND_FLUID, read_run
 from mps.relaxed import relaxed_available, relaxed_path
 
@@ -89,15 +94,28 @@ END_TIME_REASON = (
 @dataclass(frozen=True)
 class HeavyPlan:
     particles: int
-    grid: int
+    grid: int  # the grid of the figures and of the steady table's differences
     end_time: float
     output_step: float
+    # Every grid FiPy runs the heavy layer on, and the Benard references run on: each
+    # finding is shown at two or more resolutions, and labelled where they disagree.
+    ladder: tuple[int, ...] = ()
 
 
 def plan(quick: bool) -> HeavyPlan:
     if quick:
-        return HeavyPlan(particles=2500, grid=64, end_time=END_TIME, output_step=0.02)
-    return HeavyPlan(particles=2500, grid=128, end_time=END_TIME, output_step=0.02)
+        return HeavyPlan(2500, 64, END_TIME, 0.02, ladder=(64, 128))
+    return HeavyPlan(2500, 128, END_TIME, 0.02, ladder=(64, 128, 256))
+
+
+def ladder_label(solver: str, scene: str, n: int, p: HeavyPlan) -> str:
+    """The label of a grid run on level n: the plan's own grid keeps the plain label."""
+    return f"{solver} {scene}" if n == p.grid else f"{solver} {scene} {n}"
+
+
+# The Benard references are the costliest runs of the ladder (py-pde at 128 x 128: 264 s);
+# their steady values are compared at the two coarsest levels.
+BENARD_LADDER_LEVELS = 2
 
 
 def study_specs(p: HeavyPlan) -> dict[str, RunSpec]:
@@ -117,6 +135,15 @@ def study_specs(p: HeavyPlan) -> dict[str, RunSpec]:
             specs[f"{solver} benard"] = RunSpec(
                 solver, scenes["benard"], {"grid": p.grid}, label=f"{solver} benard"
             )
+    for n in p.ladder:
+        if n == p.grid:
+            continue
+        label = ladder_label("fipy", "heavy_layer", n, p)
+        specs[label] = RunSpec("fipy", scenes["heavy_layer"], {"grid": n}, label=label)
+        if n in p.ladder[:BENARD_LADDER_LEVELS]:
+            for solver in BENARD_REFERENCES:
+                label = ladder_label(solver, "benard", n, p)
+                specs[label] = RunSpec(solver, scenes["benard"], {"grid": n}, label=label)
     return specs
 
 
@@ -283,8 +310,88 @@ def run_study(settings: StudySettings) -> StudyResult:
         },
     }
     numbers["arrangement_note"] = _arrangement_note()
+    numbers["converged"] = ladder_numbers(runs, p)
+    tables.append(write_csv(out_dir / "heavy_layer_converged.csv", numbers["converged"]["rows"]))
+    tables.append(
+        write_csv(out_dir / "benard_steady_ladder.csv", numbers["converged"]["benard_rows"])
+    )
     markdown = _markdown(numbers, command)
     return StudyResult("heavy_layer", markdown, figures, tables, numbers)
+
+
+CONVERGED_MEASURES = (
+    "first_max_time",
+    "first_max_kinetic_energy",
+    *(f"{name}@{t:g}" for t in EARLY_TIMES for name in ("fraction_above", "mean_height")),
+    "kinetic_energy_mean",
+    "kinetic_energy_std",
+    "fraction_above_mean",
+    "fraction_above_std",
+)
+
+
+def _count_label(counts: list[float]) -> str:
+    if len(counts) < 2:
+        return "one resolution only"
+    if counts[-1] == counts[-2]:
+        return f"same count at the two finest ({counts[-1]:.0f})"
+    return "not converged (" + " / ".join(f"{c:.0f}" for c in counts) + " by level)"
+
+
+def ladder_numbers(runs: dict[str, xr.Dataset], p: HeavyPlan) -> dict[str, Any]:
+    """The converged measures of FiPy's heavy layer on every level of the ladder and of the
+    MPS runs (one count), each labelled by whether FiPy's two finest levels agree
+    (comparisons.studies.measures.agreement_label); the Benard references' steady Nu and
+    vrms on the ladder's first levels, labelled the same way."""
+    fipy = [
+        (n, runs[label])
+        for n in p.ladder
+        if (label := ladder_label("fipy", "heavy_layer", n, p)) in runs
+    ]
+    rows = [
+        {"run": f"fipy {n} x {n}", **converged_measures(ds), "wall_time": wall_time(ds)}
+        for n, ds in fipy
+    ]
+    fipy_rows = list(rows)
+    for label in ("mps heavy_layer", VARIANT_LABEL):
+        if label in runs:
+            rows.append(
+                {
+                    "run": f"{label} N={p.particles}",
+                    **converged_measures(runs[label]),
+                    "wall_time": wall_time(runs[label]),
+                }
+            )
+    labels = {m: agreement_label([r[m] for r in fipy_rows]) for m in CONVERGED_MEASURES}
+    labels["maxima_after_first"] = _count_label([r["maxima_after_first"] for r in fipy_rows])
+    benard_rows, benard_labels = [], {}
+    for solver in BENARD_REFERENCES:
+        levels = [
+            (n, runs[label])
+            for n in p.ladder[:BENARD_LADDER_LEVELS]
+            if (label := ladder_label(solver, "benard", n, p)) in runs
+        ]
+        values = [(n, steady_values(ds), wall_time(ds)) for n, ds in levels]
+        for n, v, w in values:
+            benard_rows.append(
+                {
+                    "solver": solver,
+                    "grid": n,
+                    "nusselt_bottom": v["nusselt_bottom"],
+                    "vrms": v["vrms"],
+                    "wall_time": w,
+                }
+            )
+        benard_labels[solver] = {
+            name: agreement_label([v[name] for _, v, _ in values])
+            for name in ("nusselt_bottom", "vrms")
+        }
+    return {
+        "rows": rows,
+        "labels": labels,
+        "benard_rows": benard_rows,
+        "benard_labels": benard_labels,
+    }
 
 
 def _arrangement_note() -> str:
@@ -416,9 +523,63 @@ def _markdown(numbers: dict[str, Any], command: str) -> str:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     lines += steady_table_rows(numbers["steady"])
+    lines += converged_section(numbers["converged"], p)
     lines += ["", "Wall time of every run (s):", ""]
     lines += [f"- {label}: {w:.1f}" for label, w in numbers["wall_times"].items()]
     lines += failed_records_block(numbers["failed"])
-    tables = ["heavy_layer_maxima.csv", "benard_steady.csv", "heavy_layer_heavy_fluid.csv"]
+    tables = [
+        "heavy_layer_maxima.csv",
+        "benard_steady.csv",
+        "heavy_layer_heavy_fluid.csv",
+        "heavy_layer_converged.csv",
+        "benard_steady_ladder.csv",
+    ]
     lines += ["", tables_line(tables, command), ""]
     return "\n".join(lines)
+
+
+def converged_section(c: dict[str, Any], p: HeavyPlan) -> list[str]:
+    """The measures that can converge, per FiPy level and MPS run, with their labels; the
+    Benard references' steady values on two levels."""
+    runs = [r["run"] for r in c["rows"]]
+    lines = [
+        "",
+        "### Measures that can converge",
+        "",
+        f"FiPy on {', '.join(f'{n} x {n}' for n in p.ladder)}; MPS at N = {p.particles} only "
+        "(arrangement (a) exists at that count alone). Heavy fraction above y = "
+        f"{HEAVY_HEIGHT:g} and mean height at t = {', '.join(f'{t:g}' for t in EARLY_TIMES)}; "
+        f"statistics over the chaotic window t = {CHAOTIC_WINDOW[0]:g} to "
+        f"{CHAOTIC_WINDOW[1]:g}. Last column: whether FiPy's two finest levels agree within "
+        f"{AGREEMENT:.0%} (the maxima count: whether they find the same count). This, not "
+        "the maxima count, is the primary composition answer of this scene.",
+        "",
+        "| measure | " + " | ".join(runs) + " | FiPy levels |",
+        "|---|" + "---|" * (len(runs) + 1),
+    ]
+    for m in (*CONVERGED_MEASURES, "maxima_after_first"):
+        cells = [format_number(r[m], ".4g") for r in c["rows"]]
+        lines.append(f"| {m} | " + " | ".join(cells) + f" | {c['labels'][m]} |")
+    lines.append(
+        "| wall time (s) | "
+        + " | ".join(format_number(r["wall_time"], ".0f") for r in c["rows"])
+        + " | |"
+    )
+    if c["benard_rows"]:
+        lines += [
+            "",
+            "Benard's steady Nu (bottom) and vrms of each reference at two resolutions:",
+            "",
+            "| solver | grid | Nu bottom | vrms | wall s |",
+            "|---|---|---|---|---|",
+        ]
+        lines += [
+            f"| {r['solver']} | {r['grid']} | {r['nusselt_bottom']:.5g} | {r['vrms']:.5g} | "
+            f"{r['wall_time']:.0f} |"
+            for r in c["benard_rows"]
+        ]
+        lines += [""] + [
+            f"- {solver}: Nu {labels['nusselt_bottom']}; vrms {labels['vrms']}."
+            for solver, labels in c["benard_labels"].items()
+        ]
+    return lines

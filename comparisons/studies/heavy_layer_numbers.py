@@ -167,3 +167,46 @@ def steady_differences(rows: list[dict[str, Any]]) -> dict[str, tuple[float, flo
         )
         for r in rows
     }
+
+
+# Fixed early times of the converged heavy-fluid measures: before (t = 0.1) and after
+# (t = 0.2) the first kinetic-energy maximum (FiPy t = 0.12), both before the sudden later
+# maxima (t = 0.30 to 0.55), which move with resolution.
+EARLY_TIMES = (0.1, 0.2)
+# The chaotic window, where the later maxima come and go: statistics over it, not events.
+CHAOTIC_WINDOW = (0.3, 0.6)
+
+
+def _snapshot(times: np.ndarray, t: float) -> int | None:
+    k = int(np.argmin(np.abs(times - t)))
+    return k if abs(times[k] - t) <= 1e-9 * max(1.0, t) else None
+
+
+def converged_measures(ds: xr.Dataset) -> dict[str, float]:
+    """The heavy layer's measures that can converge with resolution: the first kinetic-energy
+    maximum (time, value); the heavy fraction above HEAVY_HEIGHT and the heavy fluid's mean
+    height at EARLY_TIMES; mean and standard deviation of the kinetic energy and of the
+    heavy fraction above over CHAOTIC_WINDOW; and the count of maxima after the first."""
+    t, ke = kinetic_energy_series(ds)
+    maxima = kinetic_energy_maxima(t, ke)
+    out = {
+        "first_max_time": maxima[0][0] if maxima else math.nan,
+        "first_max_kinetic_energy": maxima[0][1] if maxima else math.nan,
+        "maxima_after_first": float(max(len(maxima) - 1, 0)),
+    }
+    heavy = heavy_series(ds)
+    for t_fixed in EARLY_TIMES:
+        k = _snapshot(heavy["time"], t_fixed)
+        out[f"fraction_above@{t_fixed:g}"] = (
+            heavy["fraction_above"][k] if k is not None else math.nan
+        )
+        out[f"mean_height@{t_fixed:g}"] = heavy["mean_height"][k] if k is not None else math.nan
+    lo, hi = CHAOTIC_WINDOW
+    in_window = (t >= lo) & (t <= hi)
+    out["kinetic_energy_mean"] = float(np.mean(ke[in_window])) if in_window.any() else math.nan
+    out["kinetic_energy_std"] = float(np.std(ke[in_window])) if in_window.any() else math.nan
+    snap = (heavy["time"] >= lo) & (heavy["time"] <= hi)
+    frac = heavy["fraction_above"][snap]
+    out["fraction_above_mean"] = float(np.mean(frac)) if frac.size else math.nan
+    out["fraction_above_std"] = float(np.std(frac)) if frac.size else math.nan
+    return {k: float(v) for k, v in out.items()}

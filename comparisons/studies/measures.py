@@ -265,3 +265,22 @@ def format_fit(fit: OrderFit | None) -> str:
         return "not enough resolved points"
     se = "n/a (2 points)" if math.isnan(fit.stderr) else f"{fit.stderr:.2f}"
     return f"{fit.slope:.2f} ± {se}"
+
+
+# Two resolutions of one solver agree on a value when they differ by less than this, relative:
+# ASPECT's cookbook calls the Rayleigh-Taylor first peak converged within 1 % on 32 x 32,
+# the criterion a user of a community benchmark expects.
+AGREEMENT = 0.01
+
+
+def agreement_label(values: list[float], tolerance: float = AGREEMENT) -> str:
+    """Whether a solver's two finest resolutions (values in order of resolution) agree on a
+    value within `tolerance`: a finding shown at two or more resolutions is labelled so."""
+    finite = [v for v in values if math.isfinite(v)]
+    if len(finite) < 2:
+        return "one resolution only"
+    a, b = finite[-2], finite[-1]
+    spread = abs(a - b) / max(abs(b), 1e-300)
+    if spread <= tolerance:
+        return f"converged ({spread:.1%} between the two finest)"
+    return f"not converged ({spread:.1%} between the two finest, tolerance {tolerance:.0%})"

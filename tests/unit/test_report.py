@@ -16,6 +16,7 @@ from comparisons.studies.method_variants import DEFAULT_NAME
 HEADINGS = {
     "arrangement": "Seed problem 3.1: does the initial arrangement matter?",
     "heavy_layer": "Seed problem 3.2: Benard convection with a heavy, non-diffusing layer (Fig. 3)",
+    "composition": "Composition: the Rayleigh-Taylor benchmark (van Keken et al. 1997, case 1a)",
     "convergence": "Convergence over particle counts (hot_blob)",
     "pareto": "Run time against error (hot_blob)",
     "stability": "Stability stress tests",
@@ -25,6 +26,7 @@ HEADINGS = {
 ANCHORS = {
     "arrangement": "seed-problem-31-does-the-initial-arrangement-matter",
     "heavy_layer": "seed-problem-32-benard-convection-with-a-heavy-non-diffusing-layer-fig-3",
+    "composition": "composition-the-rayleigh-taylor-benchmark-van-keken-et-al-1997-case-1a",
     "convergence": "convergence-over-particle-counts-hot_blob",
     "pareto": "run-time-against-error-hot_blob",
     "stability": "stability-stress-tests",
@@ -37,6 +39,7 @@ ROW_STUDIES = (
     ("stability",),
     ("variants",),
     ("heavy_layer",),
+    ("composition",),
 )
 
 
@@ -220,12 +223,67 @@ def _heavy_numbers():
         "variant_composition_check": None,
         "fipy_spread": None,
         "heavy_final": final,
+        "converged": {
+            "rows": [
+                {
+                    "run": run,
+                    "first_max_time": t,
+                    "first_max_kinetic_energy": ke,
+                    "fraction_above@0.2": f,
+                    "maxima_after_first": m,
+                }
+                for run, t, ke, f, m in (
+                    ("fipy 64 x 64", 0.118, 1156.0, 0.21, 5.0),
+                    ("fipy 128 x 128", 0.119, 1150.0, 0.22, 2.0),
+                    ("mps heavy_layer N=2500", 0.088, 787.6, 0.30, 0.0),
+                )
+            ],
+            "labels": {
+                "first_max_kinetic_energy": "converged (0.5% between the two finest)",
+                "maxima_after_first": "not converged (5 / 2 by level)",
+            },
+            "benard_rows": [],
+            "benard_labels": {},
+        },
+    }
+
+
+def _composition_numbers():
+    rows = [
+        {
+            "label": label,
+            "series": label.split(" N=")[0] if "N=" in label else label.rsplit(" ", 1)[0],
+            "resolution": res,
+            "wall_time": w,
+            "first_peak": v,
+            "first_peak_time": t,
+            "error first_peak": abs(v / 0.0031247 - 1),
+            "C_floor": 1e-3,
+        }
+        for label, res, w, v, t in (
+            ("MPS seed's method N=2500", 50.0, 281.0, 0.00669, 148.5),
+            ("projection 64", 64.0, 4.0, 0.003122, 207.2),
+        )
+    ]
+    return {
+        "plan": None,
+        "rows": rows,
+        "reference": {
+            "levels": [64, 128, 256],
+            "first_peak": 0.0031247,
+            "first_peak_time": 207.9,
+            "first_peak_is": "Richardson estimate",
+            "scalars": {"first_max_vrms": {"status": "converging"}},
+        },
+        "answer": {"C_l1@300": "best MPS run ...", "first_peak": "best MPS run ..."},
+        "failed": {},
     }
 
 
 NUMBERS = {
     "arrangement": _arrangement_numbers,
     "heavy_layer": _heavy_numbers,
+    "composition": _composition_numbers,
     "convergence": _convergence_numbers,
     "pareto": _pareto_numbers,
     "stability": _stability_numbers,
@@ -253,15 +311,15 @@ def _rows(table):
     return [[c.strip() for c in re.split(r"(?<!\\)\|", line)[1:-1]] for line in lines]
 
 
-def test_the_verdict_table_has_the_six_questions_in_order_with_their_links():
+def test_the_verdict_table_has_the_seven_questions_in_order_with_their_links():
     rows = _rows(verdict.verdict_table(_sections()))
-    assert [r[0][:3] for r in rows] == ["(1)", "(2)", "(3)", "(4)", "(5)", "(6)"]
+    assert [r[0][:3] for r in rows] == ["(1)", "(2)", "(3)", "(4)", "(5)", "(6)", "(7)"]
     for row, studies in zip(rows, ROW_STUDIES):
         assert len(row) == 5
         links = re.findall(r"\[(\w+)\]\(([\w.]+)#([\w-]+)\)", row[4])
         assert links == [(s, f"{s}.md", ANCHORS[s]) for s in studies]
         assert verdict.NOT_RUN not in " ".join(row)
-    arrangement_row, order_row, cost_row, break_row, variant_row, heavy_row = rows
+    arrangement_row, order_row, cost_row, break_row, variant_row, heavy_row, mixing_row = rows
     assert "(a) relaxed 1.67e-02, (b) lattice 4.69e-02 (ratio 2.81)" in arrangement_row[1]
     assert "interpolation floor 9.2e-03" in arrangement_row[2]
     assert arrangement_row[3].startswith("Yes: (a) relaxed is 2.81x closer")
@@ -288,18 +346,24 @@ def test_the_verdict_table_has_the_six_questions_in_order_with_their_links():
     )
     assert "5.31x closer), within 2x the floor: not resolved" in variant_row[1]
     assert "costs 1.30x the seed's CPU per step" in variant_row[1]
-    assert f"{heavy_layer.VARIANT_LABEL} 3" in heavy_row[1]
-    assert (
-        "not a converged measure: one resolution (MPS N = 2500, FiPy 128 x 128)" in (heavy_row[2])
-    )
-    assert "Against FiPy's 2 later maxima: mps heavy_layer 0 (fewer)" in heavy_row[3]
-    assert "not yet a converged answer" in heavy_row[3]
+    # The heavy layer leads with the converged measures; the maxima count comes second,
+    # labelled by whether FiPy's levels agree on it.
+    assert "first kinetic-energy maximum: fipy 128 x 128 t = 0.119, KE 1150" in heavy_row[1]
+    assert "mps heavy_layer N=2500 t = 0.088, KE 787.6" in heavy_row[1]
+    assert "first maximum's value converged (0.5% between the two finest)" in heavy_row[2]
+    assert "maxima after the first not converged (5 / 2 by level)" in heavy_row[2]
+    assert "off FiPy's finest level by: mps heavy_layer N=2500 32%" in heavy_row[3]
+    assert "counts mps heavy_layer N=2500 0, fipy 128 x 128 2" in heavy_row[3]
+    assert "reference 0.003125 at t = 207.9 (Richardson estimate)" in mixing_row[1]
+    assert "MPS seed's method N=2500 0.00669 at t = 148 (+114%)" in mixing_row[1]
+    assert "reference levels 64, 128, 256: first maximum converging" in mixing_row[2]
+    assert mixing_row[3].startswith("C L1 at t = 300: best MPS run")
 
 
 @pytest.mark.parametrize("study", sorted(NUMBERS))
 def test_a_study_that_did_not_run_gives_rows_that_say_so(study):
     rows = _rows(verdict.verdict_table(_sections(leave_out=(study,))))
-    assert len(rows) == 6
+    assert len(rows) == 7
     for row, studies in zip(rows, ROW_STUDIES):
         if studies == (study,):
             assert row[1] == verdict.NOT_RUN and row[4] == "-"
@@ -309,9 +373,9 @@ def test_a_study_that_did_not_run_gives_rows_that_say_so(study):
             assert verdict.NOT_RUN not in " ".join(row)
 
 
-def test_no_study_at_all_gives_six_not_run_rows():
+def test_no_study_at_all_gives_seven_not_run_rows():
     rows = _rows(verdict.verdict_table([]))
-    assert len(rows) == 6 and all(r[1] == verdict.NOT_RUN for r in rows)
+    assert len(rows) == 7 and all(r[1] == verdict.NOT_RUN for r in rows)
 
 
 def test_a_missing_number_gives_a_not_run_row_not_an_error():
@@ -337,14 +401,16 @@ def test_every_cell_follows_the_numbers_it_is_built_from():
         "arrangement": lambda n: n["mismatch"].update(
             {("(b) lattice", "converged", 0.005): 0.0731}
         ),
-        "heavy_layer": lambda n: n["heavy_final"]["fipy heavy_layer"].update(mean_height=0.6123),
+        "heavy_layer": lambda n: n["converged"]["rows"][1].update({"fraction_above@0.2": 0.6123}),
+        "composition": lambda n: n["rows"][0].update(first_peak=0.004321),
         "variants": lambda n: n["summary"][2].update({"order_at_particles_t0.005": 1.23}),
     }
     shown = {
         "stability": "tolerance 7.25e-03",
         "pareto": "1.23e+03 s",
         "arrangement": "(b) lattice 7.31e-02",
-        "heavy_layer": "fipy heavy_layer 0.612",
+        "heavy_layer": "fipy 128 x 128 0.612",
+        "composition": "MPS seed's method N=2500 0.00432",
         "variants": "gradient corrected + shifting fickian 1.23",
     }
     for name, change in changes.items():

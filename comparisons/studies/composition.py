@@ -1,0 +1,514 @@
+"""The composition study: chemical mixing scored on the van Keken et al. (1997) Rayleigh-Taylor
+benchmark (`rayleigh_taylor`, case 1a) against a grid-converged composition reference.
+
+Every solver runs the same scene: the projection solver and FiPy on a ladder of grids, MPS
+with the seed's method and with the best variant (corrected gradient + Fickian shifting) on a
+ladder of particle counts. Each run is scored from its run file alone by
+`reference.composition_measures`: vrms(t) and its first maximum, the early growth rate, and
+at fixed times the L1 difference of C from the converged reference's C (every run's C put on
+the reference's points by a method whose own error on the exact initial field is stated beside
+it), the mixed area (0.05 < C < 0.95), the light volume and the interface length. The
+Pareto puts each measure's error against the run's wall time.
+
+MPS runs from the hexagonal lattice: a square lattice of whole rows and columns cannot fill
+the 0.9142 x 1 box (mps.arrangements.square_counts), so the seed's lattice (b) and the
+jittered lattice are not available here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+from reference.converged_composition import (
+    load_converged_rayleigh_taylor,
+    make_converged_rayleigh_taylor,
+)
+
+from comparisons.plots import (
+    field_panels,
+    grid_field_image,
+    new_figure,
+    save_figure,
+    style_unit_panel,
+)
+from comparisons.store import RunSpec
+from comparisons.studies.common import (
+    StartedStudy,
+    StudyResult,
+    StudySettings,
+    figures_and_tables,
+    format_counts,
+    format_number,
+    mps_spec,
+    read_results,
+    run_wall_time,
+    study_start,
+    write_csv,
+)
+from comparisons.studies.composition_numbers import (
+    PUBLISHED_FIRST_PEAK,
+    PUBLISHED_FIRST_PEAK_TIME,
+    PUBLISHED_GROWTH_RATE,
+    is_particles,
+    reference_value,
+    run_errors,
+    run_measures,
+    snapshot_index,
+)
+from comparisons.studies.failures import failed_records_block
+from comparisons.studies.heavy_layer_numbers import particle_composition_check
+from comparisons.studies.measures import agreement_label
+from mps.io import KIND_FLUID
+from mps.provenance import code_hash
+from mps.scene import Scene, load_scene
+
+SCENE = "rayleigh_taylor"
+STUDY_COMMAND = "mpsbench study composition"
+MPS_ARRANGEMENT = "hex"
+# The two MPS methods of the study: the seed's (today's defaults) and the measured best
+# variant of the hot_blob studies (tests/verification/test_mps_variants.py).
+MPS_METHODS = {
+    "seed's method": {},
+    "corrected + fickian": {"gradient": "corrected", "shifting": "fickian"},
+}
+# Where the grids' snapshots are taken (the scene's own output times, up to the end used).
+SNAPSHOT_TIMES = (0.0, 100.0, 200.0, 300.0, 500.0, 1000.0, 2000.0)
+# MPS runs end after the first overturn: its step from rest is sqrt(C l0 / (Pr Ra |B|)),
+# 0.062 at N = 2,500 (about 4,800 steps to t = 300, 4 minutes on this machine), so t = 2000
+# would take half an hour at 2,500 and hours at 10,000. The grids run to the scene's end.
+MPS_END_TIME = 300.0
+MPS_END_TIME_REASON = (
+    "the MPS step from rest is sqrt(C l0 / (Pr Ra |B|)) (0.062 at N = 2,500): t = 300, after "
+    "the first overturn (t ~ 209), costs about 4,800 steps there; the scene's t = 2000 would "
+    "take hours at N = 10,000"
+)
+
+
+@dataclass(frozen=True)
+class CompositionPlan:
+    particles: tuple[int, ...]
+    projection_grids: tuple[int, ...]
+    fipy_grids: tuple[int, ...]
+    reference_levels: tuple[int, int, int]
+    end_time: float
+    mps_end_time: float
+
+
+def plan(quick: bool) -> CompositionPlan:
+    if quick:
+        return CompositionPlan((625, 2500), (32, 64), (32, 64), (64, 128, 256), 2000.0, 300.0)
+    return CompositionPlan(
+        (625, 2500, 10000), (32, 64, 128), (32, 64, 128), (64, 128, 256), 2000.0, MPS_END_TIME
+    )
+
+
+def study_scene(end_time: float) -> Scene:
+    """`rayleigh_taylor` ending at `end_time`, with its snapshots up to there."""
+    scene = load_scene(SCENE)
+    outputs = tuple(t for t in SNAPSHOT_TIMES if t <= end_time)
+    return scene.replace(end_time=float(end_time), output_times=outputs)
+
+
+def mps_label(method: str, particles: int) -> str:
+    return f"MPS {method} N={particles}"
+
+
+def grid_label(solver: str, n: int) -> str:
+    return f"{solver} {n}"
+
+
+def study_specs(p: CompositionPlan) -> dict[str, RunSpec]:
+    """Every run of the study, by label."""
+    specs: dict[str, RunSpec] = {}
+    mps_scene = study_scene(p.mps_end_time)
+    for method, changes in MPS_METHODS.items():
+        for n in p.particles:
+            label = mps_label(method, n)
+            specs[label] = mps_spec(mps_scene, n, MPS_ARRANGEMENT, label, **changes)
+    grid_scene = study_scene(p.end_time)
+    for solver, grids in (("projection", p.projection_grids), ("fipy", p.fipy_grids)):
+        for n in grids:
+            label = grid_label(solver, n)
+            specs[label] = RunSpec(solver, grid_scene, {"grid": n}, label=label)
+    return specs
+
+
+# --------------------------------------------------------------------------- the reference
+
+
+def converged_reference(study: StartedStudy, p: CompositionPlan) -> Path:
+    """The grid-converged composition reference, made once per levels, end time and content
+    of the code that makes it, kept under the run store's root."""
+    path = (
+        study.store.root
+        / "converged"
+        / f"{SCENE}-{'-'.join(map(str, p.reference_levels))}-t{p.end_time:g}-"
+        f"{code_hash(('reference.converged_composition',))}.nc"
+    )
+    if not path.exists():
+        make_converged_rayleigh_taylor(
+            path,
+            levels=p.reference_levels,
+            end_time=p.end_time,
+            progress=study.settings.progress,
+        )
+    return path
+
+
+# --------------------------------------------------------------------------- series
+
+
+def series_of(label: str) -> str:
+    """The solver series a run belongs to: its label without the resolution."""
+    return label.rsplit(" ", 1)[0] if not label.startswith("MPS") else label.split(" N=")[0]
+
+
+def resolution_of(label: str) -> float:
+    """Points per unit length: sqrt(N) for MPS, cells per unit for a grid."""
+    if label.startswith("MPS"):
+        return math.sqrt(int(label.split("N=")[1]))
+    return float(label.rsplit(" ", 1)[1])
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def figure_vrms(runs: dict[str, xr.Dataset], ref: xr.Dataset, out: Path, command: str) -> Path:
+    """vrms(t) of every run and of the reference's finest level, the published first peak
+    marked; the whole run and the first overturn."""
+    fig, axes = new_figure(1, 2, figsize=(12, 4.4), constrained_layout=True)
+    finest = ref["vrms_levels"].isel(level=-1)
+    for ax, (t_lo, t_hi) in zip(axes, ((0.0, 2000.0), (0.0, 400.0))):
+        ax.plot(ref["t_diag"].values, finest.values, "k-", lw=2.0, label="reference (finest)")
+        for label, ds in sorted(runs.items()):
+            style = "--" if label.startswith("MPS") else "-"
+            ax.plot(ds["t_diag"].values, ds["vrms"].values, style, lw=1.0, label=label)
+        ax.plot([PUBLISHED_FIRST_PEAK_TIME], [PUBLISHED_FIRST_PEAK], "r*", ms=12, label="published")
+        ax.set_xlim(t_lo, t_hi)
+        ax.set_xlabel("t (thermal-diffusion times)")
+        ax.set_ylabel("vrms")
+    axes[1].legend(fontsize=6, ncol=2)
+    return save_figure(fig, out, "rayleigh_taylor: vrms(t) of every run.", command)
+
+
+def figure_snapshots(
+    panels: list[tuple[str, xr.Dataset]], times: list[float], out: Path, command: str
+) -> Path:
+    """C at the snapshot times: rows are runs, columns times (particles as dots)."""
+    fig, axes = field_panels(len(panels), len(times), 2.1, 1.0)
+    image = None
+    for row, (title, ds) in enumerate(panels):
+        for col, t in enumerate(times):
+            ax = axes[row, col]
+            k = snapshot_index(ds, t)
+            if k is None:
+                ax.set_axis_off()
+                continue
+            if is_particles(ds):
+                fluid = ds["kind"].values == KIND_FLUID
+                image = ax.scatter(
+                    ds["x"].values[k, fluid],
+                    ds["y"].values[k, fluid],
+                    c=ds["C"].values[k, fluid],
+                    s=0.8,
+                    cmap="viridis",
+                    vmin=0.0,
+                    vmax=1.0,
+                )
+            else:
+                image = grid_field_image(ax, ds, "C", k, "viridis")
+            style_unit_panel(axes, row, col, f"{title}, t = {t:g}", size=7)
+            ax.set_xlim(0.0, float(ds.attrs.get("Lx", 0.9142)))
+    if image is not None:
+        fig.colorbar(image, ax=axes, shrink=0.5, label="C (light fraction)")
+    return save_figure(fig, out, "rayleigh_taylor: C at the snapshot times.", command, dpi=110)
+
+
+def figure_pareto(rows: list[dict[str, Any]], measures: list[str], out: Path, command: str):
+    """Each measure's error against wall time, one line per solver series."""
+    fig, axes = new_figure(1, len(measures), figsize=(5.2 * len(measures), 4.2))
+    axes = np.atleast_1d(axes)
+    for ax, measure in zip(axes, measures):
+        for series in sorted({r["series"] for r in rows}):
+            pts = sorted(
+                (r["wall_time"], r[measure], r["label"])
+                for r in rows
+                if r["series"] == series and math.isfinite(r.get(measure, math.nan))
+            )
+            if not pts:
+                continue
+            ax.loglog([q[0] for q in pts], [q[1] for q in pts], "o-", label=series)
+        ax.set_xlabel("wall time (s)")
+        ax.set_ylabel(MEASURE_NAMES[measure])
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout(rect=(0, 0, 1, 0.9))
+    return save_figure(fig, out, "rayleigh_taylor: error against wall time.", command)
+
+
+MEASURE_NAMES = {
+    "first_peak": "first vrms maximum, relative error",
+    "first_peak_time": "time of the first maximum, relative error",
+    "growth_rate": "early growth rate, relative error",
+    "C_l1@100": "L1 difference of C at t = 100",
+    "C_l1@300": "L1 difference of C at t = 300",
+}
+PARETO_MEASURES = ["first_peak", "C_l1@300"]
+
+
+# --------------------------------------------------------------------------- the study
+
+
+def run_study(settings: StudySettings) -> StudyResult:
+    study = study_start(STUDY_COMMAND, settings)
+    command, out_dir = study.command, settings.out_dir
+    p = plan(settings.quick)
+    ref_path = converged_reference(study, p)
+    runs, failed_paths = read_results(study.execute_specs(study_specs(p)))
+    ref = load_converged_rayleigh_taylor(ref_path)
+    scene = load_scene(SCENE)
+
+    rows: list[dict[str, Any]] = []
+    for label, ds in runs.items():
+        measures = run_measures(ds, ref, scene)
+        errors = run_errors(measures, ref)
+        rows.append(
+            {
+                "label": label,
+                "series": series_of(label),
+                "resolution": resolution_of(label),
+                "wall_time": run_wall_time(ds),
+                **measures,
+                **{f"error {k}": v for k, v in errors.items()},
+                **({"light_count": particle_composition_check(ds)} if is_particles(ds) else {}),
+            }
+        )
+    rows.sort(key=lambda r: (r["series"], r["resolution"]))
+    pareto_rows = [
+        {"label": r["label"], "series": r["series"], "wall_time": r["wall_time"]}
+        | {m: r.get(f"error {m}", math.nan) for m in PARETO_MEASURES}
+        for r in rows
+    ]
+    series_labels = {
+        s: agreement_label([r["first_peak"] for r in rows if r["series"] == s])
+        for s in dict.fromkeys(r["series"] for r in rows)
+    }
+    snapshot_times = [t for t in (100.0, 200.0, 300.0) if t <= p.mps_end_time]
+    panels = [(f"reference {p.reference_levels[-1]}", ref)] + [
+        (label, runs[label]) for label in _largest_of_each_series(runs)
+    ]
+    figures = [
+        figure_vrms(runs, ref, out_dir / "fig_composition_vrms.png", command),
+        figure_snapshots(
+            panels, snapshot_times, out_dir / "fig_composition_snapshots.png", command
+        ),
+        figure_pareto(
+            pareto_rows, PARETO_MEASURES, out_dir / "fig_composition_pareto.png", command
+        ),
+    ]
+    table_rows = [{k: v for k, v in r.items() if k != "light_count"} for r in rows]
+    tables = [
+        write_csv(out_dir / "composition_runs.csv", table_rows),
+        write_csv(out_dir / "composition_reference.csv", reference_rows(ref)),
+    ]
+    numbers: dict[str, Any] = {
+        "plan": p,
+        "rows": rows,
+        "series_labels": series_labels,
+        "reference": reference_summary(ref),
+        "failed": {label: str(path) for label, path in failed_paths.items()},
+        "answer": equal_time_answer(pareto_rows),
+    }
+    markdown = _markdown(numbers, command, study)
+    return StudyResult("composition", markdown, figures, tables, numbers)
+
+
+def _largest_of_each_series(runs: dict[str, xr.Dataset]) -> list[str]:
+    """The finest run of each solver series, for the snapshot figure."""
+    best: dict[str, str] = {}
+    for label in runs:
+        s = series_of(label)
+        if s not in best or resolution_of(label) > resolution_of(best[s]):
+            best[s] = label
+    return [best[s] for s in sorted(best)]
+
+
+def equal_time_answer(pareto_rows: list[dict[str, Any]]) -> dict[str, str]:
+    """Per Pareto measure, one line: the most accurate MPS run against the most accurate grid
+    run that took no longer, and the coarsest grid run at least as accurate as any MPS run."""
+    answers: dict[str, str] = {}
+    for measure in PARETO_MEASURES:
+        scored = [r for r in pareto_rows if math.isfinite(r.get(measure, math.nan))]
+        mps = [r for r in scored if r["label"].startswith("MPS")]
+        grids = [r for r in scored if not r["label"].startswith("MPS")]
+        if not mps or not grids:
+            answers[measure] = "not enough runs to compare"
+            continue
+        best_mps = min(mps, key=lambda r: r[measure])
+        no_slower = [r for r in grids if r["wall_time"] <= best_mps["wall_time"]]
+        text = (
+            f"best MPS run {best_mps['label']}: {best_mps[measure]:.2e} in "
+            f"{best_mps['wall_time']:.0f} s"
+        )
+        if no_slower:
+            g = min(no_slower, key=lambda r: r[measure])
+            ratio = best_mps[measure] / g[measure] if g[measure] > 0 else math.inf
+            closer = "grid" if ratio > 1.0 else "MPS"
+            text += (
+                f"; the most accurate grid run no slower, {g['label']}: {g[measure]:.2e} in "
+                f"{g['wall_time']:.1f} s ({closer} closer by {max(ratio, 1 / ratio):.1f}x)"
+            )
+        as_good = [r for r in grids if r[measure] <= best_mps[measure]]
+        if as_good:
+            cheapest = min(as_good, key=lambda r: r["wall_time"])
+            text += (
+                f"; the cheapest grid run at least as accurate: {cheapest['label']} "
+                f"({cheapest['wall_time']:.1f} s)"
+            )
+        else:
+            text += "; no grid run is as accurate"
+        answers[measure] = text
+    return answers
+
+
+# --------------------------------------------------------------------------- text
+
+
+def _cell(value: Any, spec: str = ".3g") -> str:
+    return format_number(value, spec)
+
+
+def _markdown(n: dict[str, Any], command: str, study: StartedStudy) -> str:
+    p: CompositionPlan = n["plan"]
+    rows = n["rows"]
+    ref = n["reference"]
+    lines = [
+        "## Composition: the Rayleigh-Taylor benchmark (van Keken et al. 1997, case 1a)",
+        "",
+        "A light layer (C = 1) below y = 0.2 + 0.02 cos(pi x / 0.9142) in a 0.9142 x 1 box, "
+        "isoviscous, |Ra B| = 1, Pr = 1 (infinite-Prandtl to 0.1 %: the scene's description "
+        "gives the measurement). Every run is scored from its run file against the "
+        f"grid-converged composition reference (projection on {format_counts(p.reference_levels)} "
+        "cells per unit length). Published, as a cross-check only: first vrms maximum "
+        f"{PUBLISHED_FIRST_PEAK} at t = {PUBLISHED_FIRST_PEAK_TIME}, growth rate "
+        f"{PUBLISHED_GROWTH_RATE}.",
+        "",
+        f"MPS runs from the hexagonal lattice ({MPS_ARRANGEMENT}: a square lattice of whole rows "
+        "and columns cannot fill the 0.9142 x 1 box) with the seed's method and with the "
+        f"corrected gradient + Fickian shifting, to t = {p.mps_end_time:g} ({MPS_END_TIME_REASON}"
+        f"). The grids run to t = {p.end_time:g}.",
+        "",
+        "### The reference",
+        "",
+        "| scalar | " + " | ".join(f"level {lv}" for lv in ref["levels"]) + " | observed order "
+        "| Richardson | status |",
+        "|---|" + "---|" * (len(ref["levels"]) + 3),
+    ]
+    for name, s in ref["scalars"].items():
+        lines.append(
+            f"| {name} | "
+            + " | ".join(_cell(v, ".5g") for v in s["values"])
+            + f" | {_cell(s['order'], '.2f')} | {_cell(s['richardson'], '.5g')} | {s['status']} |"
+        )
+    lines += [
+        "",
+        "### Every run",
+        "",
+        "Errors of the first maximum and the growth rate are relative, against the reference "
+        "value (Richardson estimate where the levels converge, else the finest level). C L1 "
+        "is the L1 difference (area) of C from the reference's finest level on its points; "
+        "its floor is the same run's L1 difference from the exact initial C at t = 0 (the cost "
+        "of its way onto the points). Light volume drift and mixed area (0.05 < C < 0.95) are "
+        "on the run's own cells or particles.",
+        "",
+        "| run | wall time (s) | first max (t, vrms) | error | growth rate | error | "
+        "C L1 t=100 | C L1 t=300 | C floor | light volume drift t=300 | mixed area t=300 | "
+        "interface length t=300 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['label']} | {_cell(r['wall_time'], '.1f')} | "
+            f"{_cell(r['first_peak_time'], '.1f')}, {_cell(r['first_peak'], '.4g')} | "
+            f"{_cell(r.get('error first_peak'), '.1%')} | {_cell(r['growth_rate'], '.4g')} | "
+            f"{_cell(r.get('error growth_rate'), '.1%')} | {_cell(r.get('C_l1@100'), '.2e')} | "
+            f"{_cell(r.get('C_l1@300'), '.2e')} | {_cell(r['C_floor'], '.2e')} | "
+            f"{_cell(r.get('light_volume_drift@300'), '.1e')} | "
+            f"{_cell(r.get('mixed_area@300'), '.2e')} | "
+            f"{_cell(r.get('interface_length@300'), '.3f')} |"
+        )
+    lines += ["", "Does the first maximum converge within each solver (its two finest runs)?", ""]
+    lines += [f"- {s}: {label}" for s, label in n["series_labels"].items()]
+    checks = [r for r in rows if "light_count" in r]
+    if checks:
+        lines += ["", "MPS carries C unchanged:", ""]
+        for r in checks:
+            c = r["light_count"]
+            lines.append(
+                f"- {r['label']}: light particles {c['heavy_count_first']} at t = 0, between "
+                f"{c['heavy_count_min']} and {c['heavy_count_max']} at every snapshot; C values "
+                f"{c['C_values']}."
+            )
+    lines += ["", "### At equal run time", ""]
+    lines += [f"- {MEASURE_NAMES[m]}: {text}." for m, text in n["answer"].items()]
+    lines += figures_and_tables(
+        {
+            "vrms of every run": "fig_composition_vrms.png",
+            "C snapshots": "fig_composition_snapshots.png",
+            "error against wall time": "fig_composition_pareto.png",
+        },
+        ["composition_runs.csv", "composition_reference.csv"],
+        command,
+    )
+    lines += failed_records_block(n["failed"])
+    lines.append(
+        study.timing_note(sum(r["wall_time"] for r in rows if math.isfinite(r["wall_time"])))
+    )
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- the reference's rows
+
+
+def reference_rows(ref: xr.Dataset) -> list[dict[str, Any]]:
+    """One row per scalar of the reference: its value at each level, order, Richardson, status."""
+    levels = [int(n) for n in ref["level"].values]
+    rows = []
+    for k, name in enumerate(ref["scalar"].values):
+        row: dict[str, Any] = {"scalar": str(name)}
+        row |= {f"level {n}": float(v) for n, v in zip(levels, ref["scalar_levels"].values[k])}
+        row["observed_order"] = float(ref["scalar_observed_order"].values[k])
+        row["richardson"] = float(ref["scalar_richardson"].values[k])
+        row["error_estimate"] = float(ref["scalar_error_estimate"].values[k])
+        row["status"] = str(ref["scalar_status"].values[k])
+        rows.append(row)
+    return rows
+
+
+def reference_summary(ref: xr.Dataset) -> dict[str, Any]:
+    """The reference's levels and scalars as the page and the verdict show them."""
+    levels = [int(n) for n in ref["level"].values]
+    scalars = {
+        r["scalar"]: {
+            "values": [r[f"level {n}"] for n in levels],
+            "order": r["observed_order"],
+            "richardson": r["richardson"],
+            "status": r["status"],
+        }
+        for r in reference_rows(ref)
+    }
+    first, what = reference_value(ref, "first_peak")
+    first_time, _ = reference_value(ref, "first_peak_time")
+    return {
+        "levels": levels,
+        "scalars": scalars,
+        "first_peak": first,
+        "first_peak_time": first_time,
+        "first_peak_is": what,
+        "wall_times": [float(w) for w in ref["wall_time"].values],
+    }
