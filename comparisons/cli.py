@@ -200,15 +200,58 @@ def cmd_arrangement(args: argparse.Namespace) -> int:
     return 0
 
 
+def _reference_levels(words: list[str] | None) -> tuple[int, ...] | None:
+    """--levels as given: three grids, by spaces (64 128 256) or commas (200,400,800)."""
+    if words is None:
+        return None
+    text = " ".join(words).replace(",", " ")
+    try:
+        levels = tuple(int(v) for v in text.split())
+    except ValueError:
+        raise InputError(f"--levels {' '.join(words)}: give three whole numbers") from None
+    if len(levels) != 3 or sorted(levels) != list(levels):
+        raise InputError(
+            f"--levels {' '.join(words)}: give three increasing grids, e.g. 200,400,800"
+        )
+    return levels
+
+
 def cmd_reference(args: argparse.Namespace) -> int:
+    levels = _reference_levels(args.levels)
+    if args.scene == "rayleigh_taylor":
+        return _reference_rayleigh_taylor(args, levels)
+    if args.end is not None or args.smoothing is not None:
+        raise InputError("--end and --smoothing: only for the rayleigh_taylor reference")
     try:
         from reference.converged import make_converged_reference
     except ImportError:
         raise InputError("reference converged: not available in this build yet") from None
-    levels = tuple(int(v) for v in args.levels.split(","))
-    if len(levels) != 3 or sorted(levels) != list(levels):
-        raise InputError(f"--levels {args.levels}: give three increasing grids, e.g. 200,400,800")
-    path = make_converged_reference(Path(args.out), levels=levels, progress=not args.quiet)
+    path = make_converged_reference(
+        Path(args.out or "runs/reference/converged_hot_blob.nc"),
+        levels=levels or (200, 400, 800),
+        progress=not args.quiet,
+    )
+    print(path)
+    return 0
+
+
+def _reference_rayleigh_taylor(args: argparse.Namespace, levels: tuple[int, ...] | None) -> int:
+    from reference.converged_composition import (
+        DEFAULT_LEVELS,
+        DEFAULT_RAYLEIGH_TAYLOR_PATH,
+        load_converged_rayleigh_taylor,
+        make_converged_rayleigh_taylor,
+        scalar_table,
+    )
+
+    path = make_converged_rayleigh_taylor(
+        Path(args.out) if args.out else DEFAULT_RAYLEIGH_TAYLOR_PATH,
+        levels=levels or DEFAULT_LEVELS,
+        end_time=2000.0 if args.end is None else args.end,
+        smoothing=0.0 if args.smoothing is None else args.smoothing,
+        progress=not args.quiet,
+    )
+    print(scalar_table(load_converged_rayleigh_taylor(path)))
     print(path)
     return 0
 
@@ -344,10 +387,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_arrangement)
 
-    p = sub.add_parser("reference", help="make the grid-converged reference of hot_blob")
+    p = sub.add_parser(
+        "reference", help="make a grid-converged reference (hot_blob or rayleigh_taylor)"
+    )
     p.add_argument("kind", choices=("converged",))
-    p.add_argument("--levels", default="200,400,800", help="three grids, e.g. 200,400,800")
-    p.add_argument("--out", default="runs/reference/converged_hot_blob.nc")
+    p.add_argument("scene", nargs="?", default="hot_blob", choices=("hot_blob", "rayleigh_taylor"))
+    p.add_argument(
+        "--levels",
+        nargs="+",
+        help="three grids, each twice the last (hot_blob: 200,400,800; rayleigh_taylor: "
+        "64 128 256)",
+    )
+    p.add_argument("--end", type=float, help="rayleigh_taylor: end time (default 2000)")
+    p.add_argument(
+        "--smoothing",
+        type=float,
+        help="rayleigh_taylor: half-width of the initial interface's smoothing (default 0)",
+    )
+    p.add_argument(
+        "--out",
+        help="file to write (default runs/reference/converged_hot_blob.nc or "
+        "runs/reference/converged_rayleigh_taylor.nc)",
+    )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_reference)
 
