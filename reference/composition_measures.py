@@ -176,7 +176,10 @@ def interface_length(C: np.ndarray, x: np.ndarray, y: np.ndarray, level: float =
     The field is extended to the walls by its edge values (as `grid_to_points` does), so a
     contour meeting a wall runs to it: a flat interface across the box has the box's width.
     The contour is that of the bilinear field (contourpy), a polyline through the crossings
-    of the cell edges.
+    of the cell edges: second order on a field that varies across the interface (measured
+    1.6e-6 at 128 cells per unit on a cosine of amplitude 0.1). On a field of 0 and 1 only
+    (a sharp initial C, MPS particles' C on points) it is the midline of a staircase and
+    stays longer than the curve it samples: 5.4 to 6.1 % on that cosine at 32 to 256 cells.
     """
     C = _field(C)
     if C.ndim != 2 or C.shape != (np.size(y), np.size(x)):

@@ -313,6 +313,12 @@ def load_converged_rayleigh_taylor(path: Path) -> xr.Dataset:
     return ds
 
 
+def _cell(value: float, width: int, spec: str) -> str:
+    """One number of the table, right-aligned; "-" where there is none (NaN)."""
+    value = float(value)
+    return f"{'-':>{width}s}" if math.isnan(value) else f"{value:{width}{spec}}"
+
+
 def scalar_table(ds: xr.Dataset) -> str:
     """The scalars of a reference as a text table: per-level values, p, Richardson value,
     error estimate of the finest level (absolute and relative), the two finest levels'
@@ -329,11 +335,11 @@ def scalar_table(ds: xr.Dataset) -> str:
         rows.append(
             f"{str(name):23s}"
             + "".join(f"{v:12.6g}" for v in row)
-            + f"{float(ds.scalar_observed_order.values[k]):7.2f}"
-            + f"{float(ds.scalar_richardson.values[k]):12.6g}"
-            + f"{float(ds.scalar_error_estimate.values[k]):11.3g}"
-            + f"{float(ds.scalar_relative_error_estimate.values[k]):8.1%}"
-            + f"{float(ds.scalar_finest_relative_difference.values[k]):8.2%}"
+            + _cell(ds.scalar_observed_order.values[k], 7, ".2f")
+            + _cell(ds.scalar_richardson.values[k], 12, ".6g")
+            + _cell(ds.scalar_error_estimate.values[k], 11, ".3g")
+            + _cell(ds.scalar_relative_error_estimate.values[k], 8, ".1%")
+            + _cell(ds.scalar_finest_relative_difference.values[k], 8, ".2%")
             + f"  {ds.scalar_status.values[k]}"
         )
     rows.append(
