@@ -1,7 +1,7 @@
 """The grid-converged rayleigh_taylor reference (reference.converged_composition) on a small
 ladder: 16 / 32 / 64 cells per unit to t = 250, made through the command line.
 
-Measured 2026-12-18 (projection, sharp interface; deterministic): first vrms maximum
+Measured 2026-12-17 (projection, sharp interface; deterministic): first vrms maximum
 0.00202573 at t = 164.08 (16), 0.00328773 at 208.53 (32), 0.00312208 at 207.20 (64); the
 published 0.0031 at t = 208.99 (van Keken et al. 1997, ../shared/REFERENCE_VALUES.md
 section 4; the paper's codes agree to ~1-2 %) is met within 2 % at 64 only (+0.7 %, -0.9 %).
