@@ -132,6 +132,45 @@ def measure_steps(n: int, steps: int, warmup: int = 2) -> dict[str, float]:
     return row
 
 
+# The implicit viscous solve at the Rayleigh-Taylor benchmark's Pr (the scene's, 1) and at
+# hot_blob's Pr = 7 and a high Pr: its BiCGSTAB (Jacobi) iterations grow with dt Pr / l0^2.
+VISCOSITY_PRANDTL = (1.0, 7.0, 1000.0)
+
+
+def measure_viscosity(n: int, prandtl: float, steps: int = 5, warmup: int = 2) -> dict[str, float]:
+    """Viscous-solve iterations and share of the step of rayleigh_taylor at N = n and Pr,
+    from rest after `warmup` steps, at the stable step (set by the body force from rest)."""
+    from mps.run import prepare
+
+    stepper = prepare(
+        load_scene("rayleigh_taylor", [f"physics.Pr={prandtl!r}"]),
+        MPSOptions(particles=n, arrangement="hex"),
+    )
+    state = stepper.initial_state()
+    for _ in range(warmup):
+        state = stepper.step(state, stepper.stable_dt(state))
+    timer = stepper.timer
+    timer.seconds.clear()
+    timer.calls.clear()
+    iterations = []
+    dt = stepper.stable_dt(state)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        state = stepper.step(state, dt)
+        iterations.append(stepper.implicit_iterations.get("viscosity_solve", 0))
+    step_s = (time.perf_counter() - t0) / steps
+    viscosity_s = timer.seconds.get("viscosity_solve", 0.0) / steps
+    return {
+        "particles": stepper.system.n_fluid,
+        "prandtl": prandtl,
+        "dt": dt,
+        "viscous_number": dt * prandtl / stepper.system.l0**2,
+        "iterations": float(np.mean(iterations)),
+        "step_s": step_s,
+        "viscosity_share": viscosity_s / step_s,
+    }
+
+
 def _probe_seconds(env: dict[str, str]) -> float:
     """Seconds of import + first two steps at N = 400 in a subprocess with environment `env`."""
     result = subprocess.run(
@@ -178,6 +217,7 @@ def run_bench(out_dir: Path, quick: bool = False) -> Path:
     cold, cached = compile_times()
     rows = [measure_steps(n, steps[n]) for n in counts]
     run = full_run()
+    viscous = [measure_viscosity(n, pr) for n in (2500, 10000) for pr in VISCOSITY_PRANDTL]
     load_end = _load()
     csv_path = out_dir / "mps.csv"
     with csv_path.open("w", newline="") as f:
@@ -253,6 +293,20 @@ def run_bench(out_dir: Path, quick: bool = False) -> Path:
         f"{'yes' if run['wall_s'] < 5.0 else 'no'} |",
         f"| the same on CPU time | {run['cpu_s']:.1f} s | "
         f"{'yes' if run['cpu_s'] < 5.0 else 'no'} |",
+        "",
+        "## The implicit viscous solve (rayleigh_taylor, hexagonal lattice, from rest)",
+        "",
+        "Iterations of the last viscous BiCGSTAB solve per step (v component, Jacobi "
+        "preconditioner) at the stable step, which from rest is set by the body force, "
+        "sqrt(C l0 / (Pr Ra |B|)).",
+        "",
+        "| N | Pr | dt | dt Pr / l0^2 | viscous iterations | step (s) | viscous share of step |",
+        "|---|---|---|---|---|---|---|",
+        *(
+            f"| {r['particles']} | {r['prandtl']:g} | {r['dt']:.3g} | {r['viscous_number']:.3g} "
+            f"| {r['iterations']:.0f} | {r['step_s']:.4f} | {r['viscosity_share']:.0%} |"
+            for r in viscous
+        ),
         "",
         f'Regenerate: `python -c "from comparisons.bench_mps import run_bench; '
         f"run_bench(__import__('pathlib').Path('{out_dir}'), quick={quick})\"`",

@@ -24,10 +24,6 @@ from typing import Any
 
 import numpy as np
 import xarray as xr
-from reference.converged_composition import (
-    load_converged_rayleigh_taylor,
-    make_converged_rayleigh_taylor,
-)
 
 from comparisons.plots import (
     field_panels,
@@ -66,6 +62,10 @@ from comparisons.studies.measures import agreement_label
 from mps.io import KIND_FLUID
 from mps.provenance import code_hash
 from mps.scene import Scene, load_scene
+from reference.converged_composition import (
+    load_converged_rayleigh_taylor,
+    make_converged_rayleigh_taylor,
+)
 
 SCENE = "rayleigh_taylor"
 STUDY_COMMAND = "mpsbench study composition"
@@ -141,13 +141,19 @@ def study_specs(p: CompositionPlan) -> dict[str, RunSpec]:
 # --------------------------------------------------------------------------- the reference
 
 
-def converged_reference(study: StartedStudy, p: CompositionPlan) -> Path:
-    """The grid-converged composition reference, made once per levels, end time and content
-    of the code that makes it, kept under the run store's root."""
+# ASPECT's cookbook finds the second vrms maximum converging from a smoothed initial interface
+# and not from a sharp one; the study measures that with a second reference of this half-width.
+SMOOTHING = 0.02
+
+
+def converged_reference(study: StartedStudy, p: CompositionPlan, smoothing: float = 0.0) -> Path:
+    """The grid-converged composition reference, made once per levels, end time, smoothing
+    and content of the code that makes it, kept under the run store's root."""
+    smooth = f"-smooth{smoothing:g}" if smoothing > 0.0 else ""
     path = (
         study.store.root
         / "converged"
-        / f"{SCENE}-{'-'.join(map(str, p.reference_levels))}-t{p.end_time:g}-"
+        / f"{SCENE}-{'-'.join(map(str, p.reference_levels))}-t{p.end_time:g}{smooth}-"
         f"{code_hash(('reference.converged_composition',))}.nc"
     )
     if not path.exists():
@@ -155,6 +161,7 @@ def converged_reference(study: StartedStudy, p: CompositionPlan) -> Path:
             path,
             levels=p.reference_levels,
             end_time=p.end_time,
+            smoothing=smoothing,
             progress=study.settings.progress,
         )
     return path
@@ -271,6 +278,7 @@ def run_study(settings: StudySettings) -> StudyResult:
     ref_path = converged_reference(study, p)
     runs, failed_paths = read_results(study.execute_specs(study_specs(p)))
     ref = load_converged_rayleigh_taylor(ref_path)
+    smoothed = load_converged_rayleigh_taylor(converged_reference(study, p, SMOOTHING))
     scene = load_scene(SCENE)
 
     rows: list[dict[str, Any]] = []
@@ -315,12 +323,14 @@ def run_study(settings: StudySettings) -> StudyResult:
     tables = [
         write_csv(out_dir / "composition_runs.csv", table_rows),
         write_csv(out_dir / "composition_reference.csv", reference_rows(ref)),
+        write_csv(out_dir / "composition_reference_smoothed.csv", reference_rows(smoothed)),
     ]
     numbers: dict[str, Any] = {
         "plan": p,
         "rows": rows,
         "series_labels": series_labels,
         "reference": reference_summary(ref),
+        "smoothed_reference": reference_summary(smoothed),
         "failed": {label: str(path) for label, path in failed_paths.items()},
         "answer": equal_time_answer(pareto_rows),
     }
@@ -415,6 +425,25 @@ def _markdown(n: dict[str, Any], command: str, study: StartedStudy) -> str:
             + " | ".join(_cell(v, ".5g") for v in s["values"])
             + f" | {_cell(s['order'], '.2f')} | {_cell(s['richardson'], '.5g')} | {s['status']} |"
         )
+    smooth = n["smoothed_reference"]["scalars"]
+    lines += [
+        "",
+        f"The second maximum, sharp against smoothed initial interface (half-width {SMOOTHING:g}"
+        "; ASPECT's cookbook finds it converging only from the smoothed one):",
+        "",
+        "| scalar | interface | "
+        + " | ".join(f"level {lv}" for lv in ref["levels"])
+        + " | observed order | status |",
+        "|---|---|" + "---|" * (len(ref["levels"]) + 2),
+    ]
+    for name in ("second_max_vrms", "second_max_time"):
+        for kind, scalars in (("sharp", ref["scalars"]), ("smoothed", smooth)):
+            sc = scalars[name]
+            lines.append(
+                f"| {name} | {kind} | "
+                + " | ".join(_cell(v, ".5g") for v in sc["values"])
+                + f" | {_cell(sc['order'], '.2f')} | {sc['status']} |"
+            )
     lines += [
         "",
         "### Every run",
@@ -462,7 +491,7 @@ def _markdown(n: dict[str, Any], command: str, study: StartedStudy) -> str:
             "C snapshots": "fig_composition_snapshots.png",
             "error against wall time": "fig_composition_pareto.png",
         },
-        ["composition_runs.csv", "composition_reference.csv"],
+        ["composition_runs.csv", "composition_reference.csv", "composition_reference_smoothed.csv"],
         command,
     )
     lines += failed_records_block(n["failed"])

@@ -18,6 +18,9 @@ from typing import Any
 
 import numpy as np
 import xarray as xr
+
+from mps.io import KIND_FLUID
+from mps.scene import Scene
 from reference.composition_measures import (
     grid_to_points,
     growth_rate,
@@ -31,18 +34,17 @@ from reference.composition_measures import (
     vrms_maxima,
 )
 
-from mps.io import KIND_FLUID
-from mps.scene import Scene
-
 # The published values (van Keken et al. 1997, as quoted in ../shared/REFERENCE_VALUES.md):
 # cross-checks, never targets.
 PUBLISHED_FIRST_PEAK = 0.0031
 PUBLISHED_FIRST_PEAK_TIME = 208.99
 PUBLISHED_GROWTH_RATE = 0.0112
 # A particle run's vrms maximum counts when its prominence is at least this fraction of the
-# series' largest value: MPS vrms carries wiggles of up to a few 1e-2 of its maximum
-# (reference.composition_measures.VRMS_PEAK_PROMINENCE is for the smooth grid series).
-PARTICLE_PEAK_PROMINENCE = 0.05
+# series' largest value (reference.composition_measures.VRMS_PEAK_PROMINENCE is for the
+# smooth grid series). Measured on the MPS runs of this study (N = 616 and 2,464, both
+# methods, 2026-12-17): the start from rest gives a vrms spike at t ~ 0.5 with prominence up
+# to 0.064 of the largest, every later wiggle at most 0.008, the overturn 0.79 to 0.82.
+PARTICLE_PEAK_PROMINENCE = 0.2
 # The study's names of the reference's scalars (reference.converged_composition).
 REFERENCE_SCALARS = {
     "first_peak": "first_max_vrms",
