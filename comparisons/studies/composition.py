@@ -18,6 +18,7 @@ jittered lattice are not available here.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -303,7 +304,7 @@ def run_study(settings: StudySettings) -> StudyResult:
         for r in rows
     ]
     series_labels = {
-        s: agreement_label([r["first_peak"] for r in rows if r["series"] == s])
+        s: convergence_text([r for r in rows if r["series"] == s])
         for s in dict.fromkeys(r["series"] for r in rows)
     }
     snapshot_times = [t for t in (100.0, 200.0, 300.0) if t <= p.mps_end_time]
@@ -336,6 +337,46 @@ def run_study(settings: StudySettings) -> StudyResult:
     }
     markdown = _markdown(numbers, command, study)
     return StudyResult("composition", markdown, figures, tables, numbers)
+
+
+def error_trend(values: list[float], spec: str) -> str:
+    """How a series' error moves between its two finest runs."""
+    finite = [v for v in values if math.isfinite(v)]
+    if len(finite) < 2:
+        return "one resolution only"
+    a, b = finite[-2], finite[-1]
+    verdict = "falls" if b < a else "does not fall"
+    return f"{format(a, spec)} -> {format(b, spec)} ({verdict})"
+
+
+def convergence_text(series_rows: list[dict[str, Any]]) -> str:
+    """One line per solver series: agreement of the first maximum between its two finest
+    runs (comparisons.studies.measures.agreement_label), and its errors' trend."""
+    first = agreement_label([r["first_peak"] for r in series_rows])
+    peak_errors = [r.get("error first_peak", math.nan) for r in series_rows]
+    c_errors = [r.get("C_l1@300", math.nan) for r in series_rows]
+    return (
+        f"first maximum {first}; its error {error_trend(peak_errors, '.1%')}; "
+        f"C L1 at t = 300 {error_trend(c_errors, '.2e')}"
+    )
+
+
+# The reference's scalars the page shows (every one is in composition_reference.csv): the
+# vrms series' scalars, and per snapshot measure the times that show its trend. The light
+# volume is the same at every time (conservative advection): shown once.
+PAGE_TIMES = (100.0, 300.0, 1000.0, 2000.0)
+
+
+def _shown_on_page(name: str) -> bool:
+    """Whether the reference's scalar `name` (reference.converged_composition's names: a
+    snapshot measure ends in _t<time>) is on the page."""
+    match = re.fullmatch(r"(.+)_t([0-9.]+)", name)
+    if match is None:
+        return True
+    measure, time = match.group(1), float(match.group(2))
+    if measure == "light_volume":
+        return time == PAGE_TIMES[0]
+    return time in PAGE_TIMES
 
 
 def _largest_of_each_series(runs: dict[str, xr.Dataset]) -> list[str]:
@@ -420,6 +461,8 @@ def _markdown(n: dict[str, Any], command: str, study: StartedStudy) -> str:
         "|---|" + "---|" * (len(ref["levels"]) + 3),
     ]
     for name, s in ref["scalars"].items():
+        if not _shown_on_page(name):
+            continue
         lines.append(
             f"| {name} | "
             + " | ".join(_cell(v, ".5g") for v in s["values"])
@@ -471,7 +514,12 @@ def _markdown(n: dict[str, Any], command: str, study: StartedStudy) -> str:
             f"{_cell(r.get('mixed_area@300'), '.2e')} | "
             f"{_cell(r.get('interface_length@300'), '.3f')} |"
         )
-    lines += ["", "Does the first maximum converge within each solver (its two finest runs)?", ""]
+    lines += [
+        "",
+        "Does each solver converge? Its two finest runs: whether they agree on the first "
+        "maximum, and whether their errors against the reference fall:",
+        "",
+    ]
     lines += [f"- {s}: {label}" for s, label in n["series_labels"].items()]
     checks = [r for r in rows if "light_count" in r]
     if checks:
