@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from comparisons.plots import new_figure, save_figure
+from comparisons.plots import PointLabel, new_figure, save_figure
 from comparisons.studies import convergence as conv
 from comparisons.studies.common import (
     StudyError,
@@ -35,7 +35,7 @@ from comparisons.studies.common import (
     write_csv,
 )
 from comparisons.studies.failures import failed_runs_block
-from comparisons.studies.measures import FLOOR_MARGIN, METHOD, fit_order
+from comparisons.studies.measures import FLOOR_MARGIN, METHOD, fit_order, reference_error_at
 from comparisons.studies.method_variants import variants_named
 from mps.options import PPE_SOURCES
 
@@ -158,46 +158,171 @@ def answer(rows: list[dict[str, Any]], fits: dict, target_row: dict[str, Any] | 
     return out
 
 
+OPTION_VARIANTS = "MPS option variants (lattice)"
+
+
+def family(row: dict[str, Any]) -> str:
+    """The series a row is drawn in: each MPS series of the convergence study (its
+    arrangement with the seed's options or with SERIES_VARIANT's), the option variants
+    together (one point each, one change each from the defaults), each grid solver."""
+    if row["solver"] == "mps" and row["variant"] not in ("", conv.SERIES_VARIANT):
+        return OPTION_VARIANTS
+    return conv.series_name(row)
+
+
+def point_name(row: dict[str, Any]) -> str:
+    """A figure label that names a run on its own: the grid solver and its grid, or the MPS
+    series (with its option variant) and N."""
+    if row["solver"] == "mps":
+        return f"{conv.series_name(row)}, N = {row['particles']:,}"
+    return f"{row['solver']} {row['grid']} x {row['grid']}"
+
+
+def labelled_points(times: Any, errors: Any, families: list[str]) -> list[int]:
+    """Indices of the points the figure names, in increasing order: the Pareto front and
+    each family's lowest-error point (of equal errors the faster, then the first); the
+    others are told apart by marker and legend only, so that no label covers another.
+    Points with a non-finite time or error are never named."""
+    t = np.asarray(times, dtype=np.float64)
+    e = np.asarray(errors, dtype=np.float64)
+    if len(families) != t.size:
+        raise StudyError(f"families: {len(families)} names for {t.size} points; must be equal")
+    chosen = set(pareto_front(t, e))
+    best: dict[str, int] = {}
+    for i in np.flatnonzero(np.isfinite(t) & np.isfinite(e)):
+        j = best.get(families[i])
+        if j is None or (e[i], t[i]) < (e[j], t[j]):
+            best[families[i]] = int(i)
+    return sorted(chosen | set(best.values()))
+
+
 def figure_pareto(
-    rows: list[dict[str, Any]], front: list[int], out: Path, command: str, target: float | None
+    rows: list[dict[str, Any]],
+    front: list[int],
+    out: Path,
+    command: str,
+    target: float | None,
+    reference_error: float,
 ) -> Path:
-    fig, ax = new_figure(figsize=(8.5, 5.5), constrained_layout=True)
-    groups: dict[str, list[int]] = {}
-    for i, r in enumerate(rows):
-        if r["solver"] == "mps":
-            key = "MPS option variants" if r["variant"] else f"MPS {r['arrangement']}"
-        else:
-            key = r["solver"]
-        groups.setdefault(key, []).append(i)
-    markers = iter("osD^v<>phX*")
-    for key, idx in groups.items():
-        ax.scatter(
-            [rows[i]["wall_time"] for i in idx],
-            [rows[i]["rms_T"] for i in idx],
-            marker=next(markers, "o"),
-            s=30,
-            label=key,
-        )
-    for r in rows:
-        tag = r["variant"] or (f"N={r['particles']}" if r["solver"] == "mps" else f"{r['grid']}")
-        ax.annotate(
-            tag, (r["wall_time"], r["rms_T"]), fontsize=6, xytext=(3, 3), textcoords="offset points"
-        )
-    ft = [rows[i]["wall_time"] for i in front]
-    fe = [rows[i]["rms_T"] for i in front]
-    ax.step(ft, fe, where="post", color="k", lw=1.2, label="Pareto front")
-    ax.scatter(ft, fe, facecolors="none", edgecolors="k", s=90, lw=1.2)
-    if target is not None:
-        ax.axhline(target, color="0.5", ls=":", lw=1, label="target: FiPy 200 x 200 error")
-    ref = [r["reference_error_rms"] for r in rows if r.get("reference_error_rms", 0.0) > 0.0]
-    if ref:
-        ax.axhline(ref[0], color="0.7", ls="-.", lw=1, label="converged reference's own error")
+    """Wall time against the RMS error of T, one marker per family, the Pareto front, the
+    named points of `labelled_points`, the FiPy target and the converged reference's own
+    error at ANSWER_TIME (`reference_error`) with the band below which no error is resolved."""
+    fig, ax = new_figure(figsize=(10.0, 7.5), constrained_layout=True)
+    times = np.array([r["wall_time"] for r in rows], dtype=np.float64)
+    errors = np.array([r["rms_T"] for r in rows], dtype=np.float64)
+    families = [family(r) for r in rows]
+    ok = np.isfinite(times) & np.isfinite(errors) & (times > 0) & (errors > 0)
+    if not ok.any():
+        raise StudyError("rows: no run has a finite, positive wall time and error to plot")
+    # Limits first (a margin of a factor around the points on each log axis): the unresolved
+    # band spans the axis' full height, and the labels are placed on the final limits.
+    low = min(errors[ok].min(), reference_error if reference_error > 0 else math.inf)
     ax.set_xscale("log")
     ax.set_yscale("log")
+    ax.set_xlim(times[ok].min() / 1.6, times[ok].max() * 1.6)
+    ax.set_ylim(low / 2.5, errors[ok].max() * 2.5)
+    target_is_reference = (
+        target is not None
+        and reference_error > 0.0
+        and math.isclose(target, reference_error, rel_tol=1e-9)
+    )
+    if reference_error > 0.0:
+        _reference_band(ax, reference_error, target_is_reference)
+    if target is not None and not target_is_reference:
+        ax.axhline(
+            target,
+            color="0.3",
+            ls=":",
+            lw=1,
+            label=f"target: FiPy {FIPY_GRID} x {FIPY_GRID} error, {target:.1e}",
+        )
+    groups: dict[str, list[int]] = {}
+    for i, name in enumerate(families):
+        groups.setdefault(name, []).append(i)
+    markers = iter("osD^v<>phX*P8")
+    colours: dict[str, Any] = {}
+    for name, idx in groups.items():
+        points = ax.scatter(
+            times[idx], errors[idx], marker=next(markers, "o"), s=30, label=name, zorder=3
+        )
+        colours[name] = points.get_facecolor()[0]
+    if front:
+        steps_t, steps_e = _staircase(times[front], errors[front], ax.get_xlim()[1])
+        ax.plot(steps_t, steps_e, color="k", lw=1.1, zorder=2)
+        ax.scatter(
+            times[front],
+            errors[front],
+            facecolors="none",
+            edgecolors="k",
+            s=90,
+            lw=1.1,
+            zorder=4,
+            label="Pareto front (no run is both faster and more accurate)",
+        )
     ax.set_xlabel("wall time of the run (s)")
-    ax.set_ylabel(f"RMS error of T at t = {ANSWER_TIME:g} (nondimensional)")
-    ax.legend(fontsize=7)
-    return save_figure(fig, out, "Run time against error, hot_blob.", command, axis=ax)
+    ax.set_ylabel(
+        f"RMS error of T at t = {ANSWER_TIME:g} on the reference's cells (nondimensional)"
+    )
+    ax.grid(True, which="major", color="0.92", lw=0.6, zorder=0)
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.09), ncols=3)
+    named = labelled_points(times, errors, families)
+    labels = [
+        PointLabel(times[i], errors[i], point_name(rows[i]), colours[families[i]])
+        for i in named
+        if ok[i]
+    ]
+    caption = (
+        "Run time against error, hot_blob (named: the Pareto front and each series' most "
+        "accurate run)."
+    )
+    return save_figure(fig, out, caption, command, axis=ax, point_labels=labels)
+
+
+def _reference_band(ax: Any, reference_error: float, is_target: bool) -> None:
+    """The converged reference's own RMS error as a line, and the band below FLOOR_MARGIN
+    times it, where the `resolved` rule counts no error as measured; each named on the axis
+    and in the legend."""
+    ax.axhspan(
+        ax.get_ylim()[0],
+        FLOOR_MARGIN * reference_error,
+        color="0.9",
+        zorder=0,
+        label=f"not resolved: below {FLOOR_MARGIN:g}x the reference's own error",
+    )
+    ax.axhline(
+        reference_error,
+        color="0.45",
+        ls="-.",
+        lw=1,
+        label=f"converged reference's own RMS error, {reference_error:.1e}",
+    )
+    words = dict(fontsize=7, color="0.3", ha="left", va="bottom")
+    ax.text(
+        0.01,
+        0.02,
+        f"below {FLOOR_MARGIN:g}x the converged reference's own error: not resolved",
+        transform=ax.transAxes,
+        **words,
+    )
+    ax.text(
+        0.01,
+        reference_error * 1.08,  # just above the line
+        f"converged reference's own RMS error at t = {ANSWER_TIME:g}: {reference_error:.1e}"
+        + (f" (the target: FiPy {FIPY_GRID} x {FIPY_GRID} is below it)" if is_target else ""),
+        transform=ax.get_yaxis_transform(),  # x in axis fraction, y in data
+        **words,
+    )
+
+
+def _staircase(times: Any, errors: Any, right: float) -> tuple[list[float], list[float]]:
+    """The front as the edge of what it attains: from each front point right to the next
+    one's time, then down to its error; after the last, right to `right`."""
+    xs: list[float] = []
+    ys: list[float] = []
+    for k, (t, e) in enumerate(zip(times, errors)):
+        xs += [float(t), float(times[k + 1]) if k + 1 < len(times) else right]
+        ys += [float(e), float(e)]
+    return xs, ys
 
 
 def run_study(settings: StudySettings) -> StudyResult:
@@ -220,7 +345,12 @@ def run_study(settings: StudySettings) -> StudyResult:
     )
     result = answer(rows, data.orders, target_row)
     figure = figure_pareto(
-        rows, front, out_dir / "fig_pareto.png", command, result.get("target_error")
+        rows,
+        front,
+        out_dir / "fig_pareto.png",
+        command,
+        result.get("target_error"),
+        reference_error_at(data.reference_error, ANSWER_TIME),
     )
     table = write_csv(
         out_dir / "pareto_runs.csv", [{**r, "on_front": i in front} for i, r in enumerate(rows)]
