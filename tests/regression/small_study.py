@@ -9,13 +9,16 @@ measured between repeated runs at 1 and 2 Numba threads (see `measure_spread`).
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import xarray as xr
 
 BASELINE = Path(__file__).resolve().parent / "baselines" / "arrangement_small.json"
 # N = 625 (and 400) stops: a particle crosses the top wall near t = 0.0034 (a stability
@@ -29,6 +32,12 @@ TIMES = (0.0025, 0.005)
 # (rounding, AMG hierarchy) but not the solver tolerance; one machine cannot show them.
 SPREAD_FACTOR = 10.0
 SENSITIVITY_TOLERANCE = 1e-10
+# The smallest spread a tolerance is derived from, relative to the value: round-off of a
+# quantity after a run's hundred-odd steps. Measured: the projection solver's two direct
+# solves ("tridiagonal", "transform") change its 50-cell error against the converged
+# reference by 1.1e-12 relative (tests.regression.accuracy_study).
+RELATIVE_SPREAD_FLOOR = 1e-12
+SMALL_STUDY_METRICS = "tests.regression.small_study:small_study_metrics"
 
 
 def small_study_metrics(tolerance: float | None = None) -> dict[str, float]:
@@ -37,8 +46,6 @@ def small_study_metrics(tolerance: float | None = None) -> dict[str, float]:
     from comparisons.interpolate import particle_run_to_grid
     from comparisons.mismatch import field_mismatch
     from mps.io import KIND_FLUID
-    from mps.options import MPSOptions
-    from mps.run import run_mps
     from mps.scene import load_scene
     from reference.projection import run_projection
 
@@ -49,8 +56,7 @@ def small_study_metrics(tolerance: float | None = None) -> dict[str, float]:
         chosen = {"particles": PARTICLES, "arrangement": arrangement}
         if tolerance is not None:
             chosen["tolerance"] = tolerance
-        options = MPSOptions.from_dict(chosen)
-        ds = run_mps(scene, options, progress=False)
+        ds = hot_blob_mps_run(**chosen)
         fluid = ds["kind"].values == KIND_FLUID
         T_grid = particle_run_to_grid(
             ds, reference["x"].values, reference["y"].values, "linear", "T", TIMES
@@ -74,10 +80,35 @@ def small_study_metrics(tolerance: float | None = None) -> dict[str, float]:
     return out
 
 
-def _metrics_in_subprocess(threads: int, tolerance: float | None = None) -> dict[str, float]:
+@functools.cache
+def _cached_mps_run(options_json: str) -> xr.Dataset:
+    from mps.options import MPSOptions
+    from mps.run import run_mps
+    from mps.scene import load_scene
+
+    options = MPSOptions.from_dict(json.loads(options_json))
+    return run_mps(load_scene("hot_blob"), options, progress=False)
+
+
+def hot_blob_mps_run(**options: Any) -> xr.Dataset:
+    """An MPS run of hot_blob with these options (mps.options defaults for the rest), made
+    once per process and set of full options: both tiers run the seed's method at N = 2500
+    from the lattice, and a pytest session runs both tiers in one process. Read-only."""
+    from mps.options import MPSOptions
+
+    full = MPSOptions.from_dict(options).to_dict()
+    return _cached_mps_run(json.dumps(full, sort_keys=True))
+
+
+def metrics_in_subprocess(
+    threads: int, metrics: str = SMALL_STUDY_METRICS, **arguments: Any
+) -> dict[str, float]:
+    """`metrics` ("module:function") called with `arguments` in a fresh interpreter at
+    NUMBA_NUM_THREADS = `threads` (the thread count is fixed when Numba starts)."""
+    module, function = metrics.split(":")
     env = dict(os.environ, NUMBA_NUM_THREADS=str(threads), OPENBLAS_NUM_THREADS="1")
-    code = "import json; from tests.regression.small_study import small_study_metrics as m; "
-    code += f"print(json.dumps(m({tolerance!r})))"
+    code = f"import json; from {module} import {function} as m; "
+    code += f"print(json.dumps(m(**{arguments!r})))"
     root = Path(__file__).resolve().parents[2]
     result = subprocess.run(
         [sys.executable, "-c", code], env=env, cwd=root, capture_output=True, text=True, check=True
@@ -85,24 +116,40 @@ def _metrics_in_subprocess(threads: int, tolerance: float | None = None) -> dict
     return json.loads(result.stdout.strip().splitlines()[-1])
 
 
-def measure_spread(repeats: int = 2) -> tuple[dict[str, float], dict[str, float], dict]:
-    """Values (first run), the spread over repeats at 1 and 2 threads, and the solver spread."""
-    runs = [_metrics_in_subprocess(threads) for threads in (1, 2) for _ in range(repeats)]
+def measure_spread(
+    metrics: str = SMALL_STUDY_METRICS,
+    repeats: int = 2,
+    changes: dict[str, dict[str, Any]] | None = None,
+) -> tuple[dict[str, float], dict[str, float], dict[str, dict[str, float]]]:
+    """Values (first run), the spread over repeats at 1 and 2 threads, and for each harmless
+    change (name: keyword arguments of `metrics`; default: the solver tolerance 1e-10) the
+    difference it makes to each value."""
+    if changes is None:
+        changes = {"solver_tolerance": {"tolerance": SENSITIVITY_TOLERANCE}}
+    runs = [metrics_in_subprocess(threads, metrics) for threads in (1, 2) for _ in range(repeats)]
     values = runs[0]
     spread = {k: max(abs(r[k] - values[k]) for r in runs) for k in values}
-    tighter = _metrics_in_subprocess(1, SENSITIVITY_TOLERANCE)
-    sensitivity = {k: abs(tighter[k] - values[k]) for k in values}
+    sensitivity = {}
+    for name, arguments in changes.items():
+        changed = metrics_in_subprocess(1, metrics, **arguments)
+        sensitivity[name] = {k: abs(changed[k] - values[k]) for k in values}
     return values, spread, sensitivity
 
 
+def tolerance_from_spreads(value: float, *spreads: float) -> float:
+    """SPREAD_FACTOR times the largest measured spread, at least RELATIVE_SPREAD_FLOOR |value|."""
+    return SPREAD_FACTOR * max(*spreads, RELATIVE_SPREAD_FLOOR * abs(value))
+
+
 def write_baseline() -> None:
-    values, spread, sensitivity = measure_spread()
+    values, spread, changes = measure_spread()
+    sensitivity = changes["solver_tolerance"]
     entries = {
         k: {
             "value": v,
             "spread_runs_and_threads": spread[k],
             "spread_solver_tolerance": sensitivity[k],
-            "tolerance": SPREAD_FACTOR * max(spread[k], sensitivity[k], 1e-12 * abs(v)),
+            "tolerance": tolerance_from_spreads(v, spread[k], sensitivity[k]),
         }
         for k, v in values.items()
     }
