@@ -10,6 +10,12 @@ levels (50, 100, 200; `reference.converged`), at the seed's two times:
 - the RMS error of T on the cells of the projection and FiPy references at 50 x 50
   (`grid_error`).
 
+The quick reference is an honest one at these times: its estimated error (Richardson, order
+2.0) is 1.5e-4 RMS, 15 times below the smallest error held here; the at-particles floor
+(the spline's error on its 50 cells plus its level difference) is 2.2e-3 to 2.5e-3, and the
+MPS errors are 4.3 to 22 times above it (measured 2026-12-17). Made in a temporary folder,
+it costs 4 to 11 s of the test's 25 to 45 s on this 2-core machine (shared load).
+
 The exact tier (`tests.regression.small_study`) catches every change at round-off; this
 tier is one-sided: an error may not grow, and an order may not fall, by more than its
 margin, so an improvement passes. `python -m tests.regression.accuracy_study` rewrites the
@@ -42,8 +48,9 @@ SEED_PARTICLES = 2500
 BEST_VARIANT_COUNTS = (625, 2500)
 GRID_REFERENCES = (("projection", 50), ("fipy", 50))
 # The other direct solve of the projection solver (its default is "tridiagonal"): the same
-# equations by another rounding path, the grid references' stand-in for another platform
-# (they have no iterative tolerance and no Numba threads to vary).
+# equations by another rounding path, the grid references' stand-in for another platform.
+# They solve directly with serial kernels, so neither the MPS solver tolerance nor the
+# thread count moves their errors (measured spreads 0).
 OTHER_DIRECT_SOLVE = {"solve": "transform"}
 ORDER_MARK = "_order_"  # in the key of an observed order: larger is better
 
