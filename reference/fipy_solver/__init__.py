@@ -19,13 +19,29 @@ Method (collocated cell-centred finite volume, second order in space and time):
 - temperature and momentum: Crank-Nicolson diffusion, second-order Adams-Bashforth
   (AB2, variable step) for advection, which is central and in flux form with the
   divergence-free face velocities; buoyancy Pr Ra (T - B C) e_y at t + dt/2 from
-  the new temperature and composition;
-- incremental pressure-correction projection: a provisional velocity with the old
-  pressure gradient, Rhie-Chow face velocities, a pinned Neumann Poisson equation
-  for the correction (its compact operator makes the face velocities divergence
-  free to round-off), then cell velocities and pressure corrected. The cell
-  pressure gradient is central inside and second-order one-sided in the wall
-  cells, so a hydrostatic pressure (quadratic for T = y) is balanced exactly;
+  the new temperature and composition, on the faces normal to y the mean of the two
+  cells; in the cells T's part is its cell value and C's part (a step) is balanced
+  force: the reconstruction of its face values that the cell pressure gradient is of
+  the compact face gradients (the mean of a cell's two faces; in a wall cell the
+  linear extrapolation of its two interior faces);
+- incremental pressure-correction projection in rotational form: a provisional
+  velocity with the old pressure gradient, Rhie-Chow face velocities (the mean of the
+  cells' velocities without pressure gradient and buoyancy, plus both compact on the
+  face, times the coefficient 1/(1/dt + 2 Pr (1/dx^2 + 1/dy^2)), not dt), a pinned
+  Neumann Poisson equation for the correction (its compact operator makes the face
+  velocities divergence free to round-off), then cell velocities corrected and the
+  pressure by phi - (Pr/2) div(u*). The cell pressure gradient is the reconstruction
+  of the compact face gradients: central inside and second-order one-sided in the
+  wall cells, so a hydrostatic pressure (quadratic for T = y) is balanced exactly,
+  and so is one with a sharp C step. Why each of these (`solver`): on
+  rayleigh_taylor (steps 2000 times a cell's viscous time at 64 cells per unit)
+  the cell buoyancy, the coefficient dt and the plain incremental update each moved
+  the first vrms maximum. Measured at 32 cells per unit (reference.projection:
+  0.0032877 at t = 208.5): 0.0037431 at t = 185.3 with all three, 0.0018096 at
+  t = 294.1 with the balanced force alone, 0.0033839 at t = 194.9 without the
+  rotational update, 0.0033080 at t = 208.2 without the balanced force, and
+  0.0032910 at t = 209.1 with none of them; the rotational update with the
+  coefficient dt blows up in three steps (Courant number 31 at t = 0.25);
 - composition C: no diffusion; the CellVariable C in
   `TransientTerm() + VanLeerConvectionTerm(coeff=face velocity) == 0`, the face
   velocity a rank-1 FaceVariable holding the divergence-free face velocities
@@ -58,7 +74,17 @@ LU solve. The whole run takes 2.8-3.0 s at 32 x 32 and 3.7-5.2 s at 64 x 64 (was
 1.8-2.2 s and 1.0-1.1 s). L1 difference of C from reference.projection at t = 0.1
 (integral of |C - C_projection|): 9.7e-4 at 32 x 32 and 8.6e-4 at 64 x 64 (the
 numpy scheme: 1.15e-3 and 9.8e-4); kinetic energy 199.8 and 206.8 (the numpy
-scheme: 199.3 and 206.5; projection 200.0 and 209.5).
+scheme: 199.3 and 206.5; projection 200.0 and 209.5). With the balanced-force
+coupling (2026-12-18): L1 8.3e-4 and 7.5e-4, kinetic energy 202.5 and 208.4; on
+hot_blob at 200 x 200 the RMS difference of T from reference.projection is 3.04e-5
+(2.99e-5 before it on this date).
+
+Measured on 2026-12-18 (load about 3 on 2 cores), rayleigh_taylor: first vrms
+maximum 0.0031261 at t = 207.40 at 64 cells per unit (58 x 64; published 0.0031 at
+t = 208.99; reference.projection 0.0031221 at t = 207.20), second 0.001339 at
+t = 434.5 (reference.projection 0.001341 at t = 432.0); vrms within 1.3 % of
+reference.projection's at every diagnostics time to t = 2000. Wall time to t = 400:
+25-45 s at 32 and 65 s at 64 cells per unit; to t = 2000 at 64: 454 s.
 
 What is FiPy's and what is this project's: FiPy makes the mesh and the variables
 with their wall conditions and assembles the implicit operators' matrices and

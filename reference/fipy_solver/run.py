@@ -35,7 +35,8 @@ if TYPE_CHECKING:
 
 SCHEME_DESCRIPTION = (
     "collocated FV on fipy.Grid2D; Crank-Nicolson diffusion + AB2 central advection; "
-    "incremental pressure-correction projection with Rhie-Chow face velocities"
+    "incremental pressure-correction projection (rotational) with balanced-force "
+    "Rhie-Chow face velocities"
 )
 # A step whose Courant number exceeds this has blown up (the step rule aims at cfl <= 1).
 UNSTABLE_COURANT = 2.0

@@ -2,7 +2,32 @@
 
 Crank-Nicolson diffusion with AB2 advection for T, u and v, the composition step with
 FiPy's convection term (`composition`), and the incremental pressure-correction
-projection with Rhie-Chow face velocities.
+projection in rotational form with balanced-force Rhie-Chow face velocities.
+
+Three choices keep the collocated coupling right when the step is far longer than the
+viscous time of a cell (rayleigh_taylor: dt Pr / dy^2 = 2048 at 64 cells per unit);
+measured on rayleigh_taylor at 32 cells per unit unless named:
+- balanced force for the composition: its buoyancy is taken on the faces normal to y
+  and reconstructed in the cells as the pressure gradient is
+  (`stencils.cell_from_faces`), so a hydrostatic pressure cancels it in the cells too.
+  With the cell value a flat sharp C step left Pr Ra |B| / 4 unbalanced in the cells
+  beside it, which drove a cell vrms of 1.1e-2 after one step of 0.5 (face velocities
+  at rest to 1e-15). The smooth temperature keeps its cell value, exact there: the
+  reconstruction of its face values too raised the RMS error of T on hot_blob at
+  t = 0.005 (against reference.projection at 400 x 400) from 2.375e-3 to 2.573e-3 at
+  50 x 50;
+- the Rhie-Chow coefficient is `rhie_chow_coefficient`, which tends to dt for short
+  steps and to dy^2 / (4 Pr) (square cells) for long ones, not dt itself: the face
+  velocity differs from the mean of its cells' by this coefficient times the second
+  difference of the net force. With dt (and the balanced force) the face vrms at
+  t = 20 was 3.43e-3, 3.14e-4 and 2.51e-4 at dt = 0.5, 0.05 and 0.01
+  (reference.projection: 2.53e-4);
+- the pressure update is rotational, p + phi - (Pr / 2) div(u*) (Brown, Cortez and
+  Minion 2001, as reference.projection does): the plain incremental update leaves the
+  viscous part of the Crank-Nicolson step out of p, the known numerical boundary layer
+  of width sqrt(Pr dt), here wider than the box; with the plain update (and the other
+  two choices) the first vrms maximum came 2.9 % higher and 6.5 % earlier than
+  reference.projection's.
 """
 
 from __future__ import annotations
@@ -14,8 +39,28 @@ import numpy as np
 
 from reference.fipy_solver.composition import FipyComposition
 from reference.fipy_solver.operators import CrankNicolson, Operators, factorise, same_operator
-from reference.fipy_solver.stencils import advection, cell_gradient, divergence, face_gradient
+from reference.fipy_solver.stencils import (
+    advection,
+    cell_from_faces,
+    cell_gradient,
+    divergence,
+    face_gradient,
+    face_mean,
+)
 from reference.grid import GridProblem
+
+
+def rhie_chow_coefficient(dt: float, Pr: float, dx: float, dy: float) -> float:
+    """1 / (1/dt + 2 Pr (1/dx^2 + 1/dy^2)): the diagonal of I/dt - Pr lap, inverted.
+
+    The face velocity is the mean of its cells' velocities without pressure gradient and
+    buoyancy, plus this coefficient times the compact face force. With the rotational
+    pressure update a pressure checkerboard e changes in one step by
+    -e d (1/dt + 2 Pr (1/dx^2 + 1/dy^2)), so this d removes it in one step, as d = dt does
+    for the plain incremental update (the inverse diagonal 1/(1/dt + Pr (...)) of the
+    Crank-Nicolson matrix, the classic Rhie-Chow choice, leaves it alternating in sign).
+    """
+    return 1.0 / (1.0 / dt + 2.0 * Pr * (1.0 / dx**2 + 1.0 / dy**2))
 
 
 class FipyBoussinesq:
@@ -70,14 +115,31 @@ class FipyBoussinesq:
         b = T if C is None else T - self.buoyancy_ratio * C
         return self.Pr * self.Ra * b
 
+    def _momentum_buoyancy(
+        self, T: np.ndarray, C: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The buoyancy in the cells and on the interior faces normal to y.
+
+        On the faces, the mean of the two cells. In the cells, the part of C (a step) is
+        the reconstruction of its face values (`cell_from_faces`), as the cell pressure
+        gradient is that of its compact face gradients, so a pressure that balances it on
+        the faces balances it in the cells too; the part of T (smooth) is its cell value.
+        """
+        thermal = self.Pr * self.Ra * T
+        cell, face = thermal, face_mean(thermal, axis=0)
+        if C is not None:
+            compositional = face_mean(-self.Pr * self.Ra * self.buoyancy_ratio * C, axis=0)
+            cell = cell + cell_from_faces(compositional, axis=0)
+            face = face + compositional
+        return cell, face
+
     def _solve_pressure(self, rhs: np.ndarray) -> np.ndarray:
         return self.pressure.solve(rhs.ravel()).reshape(rhs.shape)
 
     def _hydrostatic_pressure(self) -> np.ndarray:
         """Initial pressure whose face gradient balances the initial buoyancy's face values."""
-        b = self._buoyancy(self.T, self.C)
         fy = np.zeros_like(self.fy)
-        fy[1:-1, :] = 0.5 * (b[:-1, :] + b[1:, :])
+        fy[1:-1, :] = face_mean(self._buoyancy(self.T, self.C), axis=0)
         return self._solve_pressure(divergence(np.zeros_like(self.fx), fy, self.dx, self.dy))
 
     def advective_rate(self) -> float:
@@ -127,7 +189,7 @@ class FipyBoussinesq:
         adv_v = advection(self.v, self.fx, self.fy, dx, dy)
         saved["adv_u"], saved["adv_v"] = adv_u, adv_v
         C_mid = None if self.C is None else 0.5 * (C_old + self.C)
-        buoyancy = self._buoyancy(0.5 * (T_old + self.T), C_mid)
+        buoyancy, face_buoyancy = self._momentum_buoyancy(0.5 * (T_old + self.T), C_mid)
         gpx, gpy = cell_gradient(self.p, dx, dy)
         source_u = -self._ab2("adv_u", adv_u, weight) - gpx
         source_v = -self._ab2("adv_v", adv_v, weight) - gpy + buoyancy
@@ -136,23 +198,26 @@ class FipyBoussinesq:
         else:
             u_star = self.momentum_u.step(self.u, source_u, dt)
             v_star = self.momentum_v.step(self.v, source_v, dt)
-        # Rhie-Chow: interpolate the velocity without its pressure gradient, then
-        # apply the compact face gradient, so no checkerboard pressure survives.
+        # Rhie-Chow: interpolate the velocity without its pressure gradient and buoyancy,
+        # then apply both on the face (compact), so no checkerboard pressure survives and
+        # a hydrostatic pressure leaves the faces at rest.
+        d = rhie_chow_coefficient(dt, self.Pr, dx, dy)
         fgx, fgy = face_gradient(self.p, dx, dy)
         fx = np.zeros_like(self.fx)
         fy = np.zeros_like(self.fy)
-        bare_u = u_star + dt * gpx
-        bare_v = v_star + dt * gpy
-        fx[:, 1:-1] = 0.5 * (bare_u[:, :-1] + bare_u[:, 1:]) - dt * fgx
-        fy[1:-1, :] = 0.5 * (bare_v[:-1, :] + bare_v[1:, :]) - dt * fgy
-        phi = self._solve_pressure(divergence(fx, fy, dx, dy) / dt)
+        fx[:, 1:-1] = face_mean(u_star + d * gpx, axis=1) - d * fgx
+        fy[1:-1, :] = face_mean(v_star + d * (gpy - buoyancy), axis=0) - d * (fgy - face_buoyancy)
+        divergence_star = divergence(fx, fy, dx, dy)
+        phi = self._solve_pressure(divergence_star / dt)
         cgx, cgy = cell_gradient(phi, dx, dy)
         fgx, fgy = face_gradient(phi, dx, dy)
         fx[:, 1:-1] -= dt * fgx
         fy[1:-1, :] -= dt * fgy
         self.u = u_star - dt * cgx
         self.v = v_star - dt * cgy
-        self.p = self.p + phi
+        # Rotational update: the Crank-Nicolson viscous term of u* differs from that of
+        # the projected u by a gradient, (Pr dt / 2) grad lap(phi), kept in the pressure.
+        self.p = self.p + phi - 0.5 * self.Pr * divergence_star
         self.fx, self.fy = fx, fy
 
     def _implicit_solvers(self) -> list[CrankNicolson]:

@@ -61,7 +61,8 @@ def test_hydrostatic_rest_stays_at_rest():
     The cell pressure gradient is exact for a quadratic pressure, so the
     balance holds to round-off: measured max speed 2.1e-13 (16 x 16) and
     8.9e-13 (32 x 32) over the whole run, pressure error 2.5e-11 of a pressure
-    of size 5e4. Bounds: 1e-10 on speed, 1e-8 on pressure (round-off; a broken
+    of size 5e4 (2026-12-18, balanced-force coupling: 2.2e-13 and 2.9e-11 at 32 x 32).
+    Bounds: 1e-10 on speed, 1e-8 on pressure (round-off; a broken
     balance gives speeds of order 1 or more).
     """
     scene = loads_scene(HYDROSTATIC)
@@ -88,7 +89,8 @@ def test_composition_bounded_conserved_and_less_diffused_by_tvd():
     fipy.UpwindConvectionTerm (implicit) for composition_limiter = "upwind".
     Measured at 32 x 32: max C = 1 exactly, min C = 0 exactly, relative change of
     the integral of C 1.2e-15; mixed area (0.05 < C < 0.95) 0.0879 with the van
-    Leer term, 0.1582 with upwind. Bounds: C within [0, 1] to 1e-12 and the
+    Leer term, 0.1582 with upwind (2026-12-18, balanced-force coupling: drift 8.9e-16,
+    the rest unchanged). Bounds: C within [0, 1] to 1e-12 and the
     integral to 1e-12 (round-off), the TVD mixed area at most 0.8 of upwind's.
     """
     scene = _blob_with_heavy_layer()

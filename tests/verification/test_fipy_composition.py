@@ -77,7 +77,8 @@ def test_heavy_layer_composition_bounded_conserved_and_close_to_projection():
     from its initial state: the two TVD schemes place the interface within 2 % of its
     displacement, O(dx) at the interface (dx = 1/32). Bounds: [0, 1] to 1e-12, the
     integral to 1e-13, L1 at t = 0.1 below 1.5 x measured (1.5e-3), and C must have
-    moved at least 30 times that.
+    moved at least 30 times that. With the balanced-force coupling (2026-12-18): max C
+    1 + 3.8e-13, integral unchanged (0), L1 8.35e-4, C moved 4.87e-2.
     """
     scene = load_scene("heavy_layer", ["time.end=0.1", "time.outputs=[0.0, 0.1]"])
     fipy = run_fipy(scene, 32, progress=False)

@@ -5,6 +5,8 @@ field by bicubic spline:
 - FiPy 200 vs projection 200: RMS 2.42e-5 (bound 1.5 x: 3.6e-5);
 - FiPy 50, 100, 200 vs projection 400: 2.38e-3, 5.58e-4, 1.03e-4 (orders 2.09,
   2.43; bound: both orders >= 1.8).
+Measured again 2026-12-18 with FiPy's balanced-force coupling: 3.04e-5 (2.99e-5 with the
+code before it on that date); 2.37e-3, 5.58e-4, 1.04e-4 (orders 2.09, 2.42).
 """
 
 from __future__ import annotations
