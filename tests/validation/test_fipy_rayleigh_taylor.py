@@ -25,11 +25,11 @@ def _scene(end: float):
     return load_scene("rayleigh_taylor", [f"time.end={end}", f"time.outputs=[0.0, {end}]"])
 
 
-@pytest.mark.slow
 def test_fipy_64_reproduces_the_published_first_peak():
-    # Measured 2026-12-18: 0.0031261 at t = 207.40 on 58 x 64 cells (+0.8 %, -0.8 %),
-    # 65 s; the projection solver: 0.0031221 at t = 207.20. Before the balanced-force
-    # coupling FiPy gave 0.0037431 at t = 185.29 already at 32 cells per unit.
+    # Measured 2026-12-18: 0.0031261 at t = 207.40 on 58 x 64 cells (+0.8 %, -0.8 %), in
+    # 32 s (load 2 on 2 cores; 65 s at load 3-4); the projection solver: 0.0031221 at
+    # t = 207.20. Before the balanced-force coupling FiPy gave 0.0037431 at t = 185.29
+    # already at 32 cells per unit.
     value, time = first_peak(run_fipy(_scene(400.0), 64, progress=False))
     assert value == pytest.approx(PUBLISHED_PEAK, rel=PUBLISHED_SPREAD)
     assert time == pytest.approx(PUBLISHED_TIME, rel=PUBLISHED_SPREAD)
