@@ -157,3 +157,24 @@ def test_skipped_parts_do_not_run():
     ds = run_mps(static, MPSOptions(particles=400, max_steps=2), progress=False)
     calls = json.loads(ds.attrs["phase_calls"])
     assert "diffusion_solve" not in calls and "ppe_solve" not in calls
+
+
+@pytest.mark.parametrize("changes", [{}, {"gradient": "corrected", "shifting": "fickian"}])
+def test_light_particles_of_rayleigh_taylor_are_conserved_and_keep_their_c(changes):
+    # The composition study's two MPS methods on the benchmark's box (hexagonal lattice: a
+    # square one cannot fill 0.9142 x 1); shifting moves particles but never changes C.
+    scene = load_scene("rayleigh_taylor")
+    options = MPSOptions.from_dict(
+        {"particles": 400, "arrangement": "hex", "max_steps": 15, **changes}
+    )
+    ds = run_mps(scene, options, progress=False)
+    fluid = ds.kind.values == 0
+    C = ds["C"].values[:, fluid]
+    assert set(np.unique(C)) <= {0.0, 1.0}
+    assert np.array_equal(C[0], C[-1])
+    y0 = ds["y"].values[0, fluid]
+    x0 = ds["x"].values[0, fluid]
+    light = y0 < 0.2 + 0.02 * np.cos(np.pi * x0 / 0.9142)
+    assert int(C[-1].sum()) == int(light.sum()) > 0
+    # Uniform T and insulated walls: no energy equation runs.
+    assert "diffusion_solve" not in json.loads(ds.attrs["phase_calls"])
