@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from comparisons import solvers
+from comparisons.studies import STUDY_NAMES
 
 # Names only (mps.options imports no solver code), so --help can list what is allowed.
 from mps.options import (
@@ -415,15 +416,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("study", help="run a study")
     p.add_argument(
         "study",
-        choices=(
-            "arrangement",
-            "heavy_layer",
-            "composition",
-            "convergence",
-            "pareto",
-            "stability",
-            "variants",
-        ),
+        choices=STUDY_NAMES,
     )
     p.add_argument("--quick", action="store_true")
     p.add_argument("--scheduler", help="dask.distributed scheduler address (default: local pool)")

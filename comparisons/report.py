@@ -20,6 +20,7 @@ from typing import Any
 
 from comparisons.interpolate import interpolation_error_table
 from comparisons.store import RunStore
+from comparisons.studies import STUDY_NAMES
 from comparisons.studies.arrangement import run_study as run_arrangement_study
 from comparisons.studies.common import (
     FIGURE_TIMES,
@@ -39,14 +40,8 @@ from mps.io import atomic_write_text
 from mps.provenance import code_version, library_versions, machine
 
 REPORT_DIR = Path(__file__).resolve().parent.parent / "reports"
-OPTIONAL_STUDIES = (
-    "heavy_layer",
-    "composition",
-    "convergence",
-    "pareto",
-    "stability",
-    "variants",
-)
+# The arrangement study runs first, on the report's own set; the others after it.
+OPTIONAL_STUDIES = tuple(name for name in STUDY_NAMES if name != "arrangement")
 
 
 def interpolation_section(quick: bool, out_dir: Path) -> StudyResult:
