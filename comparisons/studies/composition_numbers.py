@@ -39,12 +39,14 @@ from reference.composition_measures import (
 PUBLISHED_FIRST_PEAK = 0.0031
 PUBLISHED_FIRST_PEAK_TIME = 208.99
 PUBLISHED_GROWTH_RATE = 0.0112
-# A particle run's vrms maximum counts when its prominence is at least this fraction of the
-# series' largest value (reference.composition_measures.VRMS_PEAK_PROMINENCE is for the
-# smooth grid series). Measured on the MPS runs of this study (N = 616 and 2,464, both
-# methods, 2026-12-17): the start from rest gives a vrms spike at t ~ 0.5 with prominence up
-# to 0.064 of the largest, every later wiggle at most 0.008, the overturn 0.79 to 0.82.
-PARTICLE_PEAK_PROMINENCE = 0.2
+# The study's first maximum is the first overturn: a vrms maximum counts when its prominence
+# is at least this fraction of the series' largest value (the reference's own rule,
+# reference.composition_measures.VRMS_PEAK_PROMINENCE, keeps every later overturn of smooth
+# series; the study reports only the first). Measured on this study's runs (2026-12-17):
+# the first overturn stands 0.79 to 0.82 of the largest proud in MPS, 0.96 in the grids;
+# start-up bumps reach 0.064 in MPS (the start from rest, t ~ 0.5, N = 616) and 0.0017 in
+# FiPy at 32 cells per unit (t = 1 to 2); the grids' second overturn 0.036 to 0.060.
+OVERTURN_PROMINENCE = 0.2
 # The study's names of the reference's scalars (reference.converged_composition).
 REFERENCE_SCALARS = {
     "first_peak": "first_max_vrms",
@@ -92,8 +94,7 @@ def run_measures(ds: xr.Dataset, ref: xr.Dataset, scene: Scene) -> dict[str, Any
     """The measures of one run (see the module docstring), keyed by name; per snapshot time
     t of the reference the names carry `@t`."""
     t, vrms = ds["t_diag"].values, ds["vrms"].values
-    prominence = {"prominence": PARTICLE_PEAK_PROMINENCE} if is_particles(ds) else {}
-    maxima = vrms_maxima(t, vrms, **prominence)
+    maxima = vrms_maxima(t, vrms, prominence=OVERTURN_PROMINENCE)
     out: dict[str, Any] = {
         "first_peak_time": maxima[0].time if maxima else math.nan,
         "first_peak": maxima[0].value if maxima else math.nan,
