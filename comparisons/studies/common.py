@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import xarray as xr
 
 from comparisons.executor import is_failure, run_specs
@@ -208,6 +209,14 @@ def read_results(paths: dict[str, Path]) -> tuple[dict[str, xr.Dataset], dict[st
     failed = {label: path for label, path in paths.items() if is_failure(path)}
     datasets = {label: read_run(path) for label, path in paths.items() if label not in failed}
     return datasets, failed
+
+
+def snapshot_at(times: Any, t: float) -> int | None:
+    """The index of the snapshot at time t among `times` (to round-off), or None: a study
+    takes its fixed-time measures only where a run wrote that time."""
+    times = np.asarray(times, dtype=np.float64)
+    k = int(np.argmin(np.abs(times - t)))
+    return k if abs(times[k] - t) <= 1e-9 * max(1.0, abs(t)) else None
 
 
 def run_wall_time(ds: xr.Dataset) -> float:

@@ -205,7 +205,7 @@ def figure_vrms(runs: dict[str, xr.Dataset], ref: xr.Dataset, out: Path, command
 
 
 def figure_snapshots(
-    panels: list[tuple[str, xr.Dataset]], times: list[float], out: Path, command: str
+    panels: list[tuple[str, xr.Dataset]], times: list[float], Lx: float, out: Path, command: str
 ) -> Path:
     """C at the snapshot times: rows are runs, columns times (particles as dots)."""
     fig, axes = field_panels(len(panels), len(times), 2.1, 1.0)
@@ -231,7 +231,7 @@ def figure_snapshots(
             else:
                 image = grid_field_image(ax, ds, "C", k, "viridis")
             style_unit_panel(axes, row, col, f"{title}, t = {t:g}", size=7)
-            ax.set_xlim(0.0, float(ds.attrs.get("Lx", 0.9142)))
+            ax.set_xlim(0.0, Lx)
     if image is not None:
         fig.colorbar(image, ax=axes, shrink=0.5, label="C (light fraction)")
     return save_figure(fig, out, "rayleigh_taylor: C at the snapshot times.", command, dpi=110)
@@ -314,7 +314,7 @@ def run_study(settings: StudySettings) -> StudyResult:
     figures = [
         figure_vrms(runs, ref, out_dir / "fig_composition_vrms.png", command),
         figure_snapshots(
-            panels, snapshot_times, out_dir / "fig_composition_snapshots.png", command
+            panels, snapshot_times, scene.Lx, out_dir / "fig_composition_snapshots.png", command
         ),
         figure_pareto(
             pareto_rows, PARETO_MEASURES, out_dir / "fig_composition_pareto.png", command

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from comparisons.studies.common import snapshot_at
 from mps.io import KIND_FLUID
 from mps.scene import Scene
 from reference.composition_measures import (
@@ -61,9 +62,7 @@ def is_particles(ds: xr.Dataset) -> bool:
 
 def snapshot_index(ds: xr.Dataset, t: float) -> int | None:
     """The snapshot of `ds` at time t (to round-off), or None."""
-    times = ds["time"].values
-    k = int(np.argmin(np.abs(times - t)))
-    return k if abs(times[k] - t) <= 1e-9 * max(1.0, abs(t)) else None
+    return snapshot_at(ds["time"].values, t)
 
 
 def composition_on_points(ds: xr.Dataset, k: int, x: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -17,6 +17,7 @@ import xarray as xr
 from scipy.signal import find_peaks
 
 from comparisons import metrics
+from comparisons.studies.common import snapshot_at
 from mps.io import KIND_FLUID, scene_of
 from mps.relaxed import regular_samples
 from mps.wall_flux import wall_nusselt_fit
@@ -177,11 +178,6 @@ EARLY_TIMES = (0.1, 0.2)
 CHAOTIC_WINDOW = (0.3, 0.6)
 
 
-def _snapshot(times: np.ndarray, t: float) -> int | None:
-    k = int(np.argmin(np.abs(times - t)))
-    return k if abs(times[k] - t) <= 1e-9 * max(1.0, t) else None
-
-
 def converged_measures(ds: xr.Dataset) -> dict[str, float]:
     """The heavy layer's measures that can converge with resolution: the first kinetic-energy
     maximum (time, value); the heavy fraction above HEAVY_HEIGHT and the heavy fluid's mean
@@ -196,7 +192,7 @@ def converged_measures(ds: xr.Dataset) -> dict[str, float]:
     }
     heavy = heavy_series(ds)
     for t_fixed in EARLY_TIMES:
-        k = _snapshot(heavy["time"], t_fixed)
+        k = snapshot_at(heavy["time"], t_fixed)
         out[f"fraction_above@{t_fixed:g}"] = (
             heavy["fraction_above"][k] if k is not None else math.nan
         )
