@@ -24,6 +24,7 @@ from comparisons.studies import STUDY_NAMES
 
 # Names only (mps.options imports no solver code), so --help can list what is allowed.
 from mps.options import (
+    BUOYANCY_FORMS,
     COMPRESSIBILITY_DEFAULT,
     GRADIENTS,
     LAPLACIANS,
@@ -32,6 +33,7 @@ from mps.options import (
     SHIFTING_COEFFICIENT_DEFAULT,
     SHIFTINGS,
 )
+from mps.presets import PRESETS
 
 EXIT_BAD_INPUT = 2
 EXIT_BLOWUP = 3
@@ -40,6 +42,7 @@ SOLVERS = solvers.solver_names()
 
 # Command-line flag -> MPS options key (the options-TOML keys; see mps/options.py).
 MPS_FLAGS = {
+    "method": "method",
     "particles": "particles",
     "spacing": "spacing",
     "arrangement": "arrangement",
@@ -57,6 +60,7 @@ MPS_FLAGS = {
     "shifting_coefficient": "shifting_coefficient",
     "viscosity": "viscosity",
     "diffusion": "diffusion",
+    "buoyancy": "buoyancy",
     "courant": "courant",
     "linear_solver": "linear_solver",
     "tolerance": "tolerance",
@@ -128,14 +132,16 @@ def _solver_function(solver: str) -> Callable[..., Any]:
 
 
 def _mps_options(args: argparse.Namespace) -> Any:
-    from mps.options import MPSOptions
+    """The options file's keys, then the flags over them: a preset (--method or the file's
+    method key) is resolved last, under every key given beside it."""
+    from mps.options import MPSOptions, read_options_toml
 
     data: dict[str, Any] = {}
     if args.options:
         path = Path(args.options)
         if not path.exists():
             raise InputError(f"--options {args.options}: no such file")
-        data.update(MPSOptions.from_toml(path).to_dict())
+        data.update(read_options_toml(path))
     for flag, key in MPS_FLAGS.items():
         value = getattr(args, flag, None)
         if value is not None:
@@ -339,6 +345,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--grid", help="grid solvers: N cells per unit length, or NXxNY")
     m = p.add_argument_group("MPS method options (also from --options FILE.toml)")
     m.add_argument("--options", help="MPS options TOML; flags override it")
+    m.add_argument(
+        "--method",
+        choices=tuple(PRESETS),
+        help="a named method (mps.presets): seed (the seed study's) or best (the measured "
+        "best variant); the other flags override its values",
+    )
     m.add_argument("--particles", type=int, help="fluid particle count N (l0 = sqrt(area/N))")
     m.add_argument("--spacing", type=float, help="particle spacing l0 (instead of --particles)")
     m.add_argument("--arrangement", help="lattice | hex | jitter | relaxed | PATH to a run file")
@@ -370,6 +382,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     m.add_argument("--viscosity", choices=("implicit", "explicit"))
     m.add_argument("--diffusion", choices=("implicit", "explicit"))
+    m.add_argument("--buoyancy", choices=BUOYANCY_FORMS, help="buoyancy form [full]")
     m.add_argument("--courant", type=float, help="Courant number in (0, 1] [0.2]")
     m.add_argument("--linear-solver", help="cg-amg | cg-ilu | direct")
     m.add_argument("--tolerance", type=float, help="relative residual of the linear solves")

@@ -134,20 +134,24 @@ def _solver_function(name: str) -> SolverFunction:
         ) from None
 
 
-def _make_missing_arrangements(jobs: Iterable[Job], progress: bool) -> dict[str, Path]:
-    """Make each relaxed arrangement that MPS jobs ask for and that is not stored, once.
+def _make_missing_arrangements(
+    specs: Iterable[RunSpec], store: RunStore, retry_failed: bool, progress: bool
+) -> dict[int, tuple[BaseException, str, float]]:
+    """Make each relaxed arrangement that MPS specs ask for and that is not stored, once.
 
-    Here, before dispatch, rather than in the workers: runs of the same count would
-    otherwise each make the same arrangement at the same time. A making that fails
-    fails the runs that need it, recorded as their own exception would be; returns
-    those records by run key.
+    Before the run keys are taken, since a run that starts from an arrangement is keyed on
+    that file's content; and here rather than in the workers, since runs of the same count
+    would otherwise each make the same arrangement at the same time. A spec whose run
+    already failed with an exception is left alone unless `retry_failed`. Returns, by
+    position in `specs`, the exception, traceback and wall time of each making that failed:
+    it fails the runs that need it, recorded as their own exception would be.
     """
-    from mps.arrangements import relaxed_count
+    from mps.arrangements import arrangement_file, relaxed_count
     from mps.options import MPSOptions
 
     made: dict[tuple[float, float, int], tuple[BaseException, str, float] | None] = {}
-    failed: dict[str, Path] = {}
-    for key, spec, path, _ in jobs:
+    failed: dict[int, tuple[BaseException, str, float]] = {}
+    for index, spec in enumerate(specs):
         solver = registry.SOLVERS.get(spec.solver)
         if solver is None or solver.layout != registry.PARTICLES:
             continue  # a registered fake, or a grid solver: no particle arrangement
@@ -157,8 +161,14 @@ def _make_missing_arrangements(jobs: Iterable[Job], progress: bool) -> dict[str,
             scene = spec.scene_object()
             options = MPSOptions.from_dict(spec.options)
             request = (scene.Lx, scene.Ly, relaxed_count(scene, options))
+            missing = not arrangement_file(scene, options).exists()
         except ValueError:
             continue  # bad input: the run reports it itself, in its worker
+        if not missing:
+            continue
+        failure = store.failure(spec)
+        if failure is not None and failure["kind"] == "exception" and not retry_failed:
+            continue  # reused as it is by run_specs
         if request not in made:
             # Only now: making one runs MPS, whose modules this process need not load.
             from comparisons.relaxation import ensure_relaxed_arrangement
@@ -171,16 +181,7 @@ def _make_missing_arrangements(jobs: Iterable[Job], progress: bool) -> dict[str,
                 trace = traceback.format_exc(limit=20)
                 made[request] = (exc, trace, time.perf_counter() - started)
         if made[request] is not None:
-            exc, trace, wall_time = made[request]
-            failed[key] = write_failure_record(
-                path,
-                key,
-                spec,
-                f"{type(exc).__name__}: {exc}",
-                kind="exception",
-                wall_time=wall_time,
-                traceback=trace,
-            )
+            failed[index] = made[request]
     return failed
 
 
@@ -411,10 +412,11 @@ def run_specs(
     workers = _check_workers(workers)
     if scheduler is not None and not (isinstance(scheduler, str) and scheduler):
         raise ExecutorError(f"scheduler = {scheduler!r}: give an address or 'local'")
+    unmade = _make_missing_arrangements(specs, store, retry_failed, progress)
     keys = [store.key(spec) for spec in specs]
     done: dict[str, Path] = {}
     jobs: dict[str, Job] = {}
-    for key, spec in zip(keys, specs):
+    for index, (key, spec) in enumerate(zip(keys, specs)):
         if key in done or key in jobs:
             continue  # the same run asked for twice: run it once
         path = store.path_for(spec)
@@ -423,11 +425,19 @@ def run_specs(
             done[key] = path
         elif failure is not None and failure["kind"] == "exception" and not retry_failed:
             done[key] = store.failure_path_for(spec)
+        elif index in unmade:
+            exc, trace, wall_time = unmade[index]
+            done[key] = write_failure_record(
+                path,
+                key,
+                spec,
+                f"{type(exc).__name__}: {exc}",
+                kind="exception",
+                wall_time=wall_time,
+                traceback=trace,
+            )
         else:
             jobs[key] = (key, spec, path, _solver_function(spec.solver))
-    for key, record in _make_missing_arrangements(list(jobs.values()), progress).items():
-        done[key] = record
-        del jobs[key]
     total = len(done) + len(jobs)
     with tqdm(
         total=total,

@@ -120,24 +120,31 @@ def _canonical_toml(scene: Scene | str) -> str:
     return (scene if isinstance(scene, Scene) else loads_scene(scene)).to_toml()
 
 
-def canonical_options(solver: str, options: Mapping[str, Any]) -> str:
-    """The options as they decide the run, as canonical JSON.
+def canonical_options(solver: str, options: Mapping[str, Any], scene: Scene) -> str:
+    """The options as they decide the run of `scene`, as canonical JSON.
 
     For "mps" the options are completed with MPSOptions' defaults (so {} and the
-    full default dict are one run), and an arrangement given as a file adds
-    that file's SHA-256 (a regenerated file is a different run).
+    full default dict are one run), and a run that starts from a file (a relaxed
+    arrangement or a given run file) adds that file's SHA-256: a regenerated
+    arrangement is a different run, and a missing one (None) is not the file it
+    will become.
     """
     if solver != "mps":
         return options_json(options)
+    from mps.arrangements import arrangement_file, arrangement_sha256
     from mps.options import MPSOptions
 
     try:
-        full = MPSOptions.from_dict(dict(options)).to_dict()
+        resolved = MPSOptions.from_dict(dict(options))
     except ValueError as exc:
         raise RunSpecError(f"options of an mps run: {exc}") from None
-    arrangement = Path(str(full.get("arrangement", "")))
-    if arrangement.suffix and arrangement.is_file():
-        full["arrangement_sha256"] = hashlib.sha256(arrangement.read_bytes()).hexdigest()
+    full = resolved.to_dict()
+    try:
+        starts_from_file = arrangement_file(scene, resolved) is not None
+    except ValueError:
+        starts_from_file = False  # no such arrangement in this box: the run says so itself
+    if starts_from_file:
+        full["arrangement_sha256"] = arrangement_sha256(scene, resolved)
     return options_json(full)
 
 
@@ -159,7 +166,7 @@ def code_hash_of(solver: str) -> str:
 def run_key(spec: RunSpec, code_hash: Callable[[str], str] = code_hash_of) -> str:
     """SHA-256 of scene TOML, sorted options JSON, solver name and solver code hash."""
     digest = hashlib.sha256()
-    options = canonical_options(spec.solver, spec.options)
+    options = canonical_options(spec.solver, spec.options, spec.scene_object())
     for part in (spec.scene_toml, options, spec.solver, code_hash(spec.solver)):
         digest.update(part.encode())
         digest.update(b"\0")  # a separator, so no two part lists hash alike

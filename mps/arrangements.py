@@ -13,6 +13,7 @@ rectangle); n0 and lambda are taken from that same lattice.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +22,7 @@ import numpy as np
 
 from mps.io import KIND_FLUID, RunFileError, read_run, scene_of
 from mps.options import MPSOptions, OptionsError
-from mps.relaxed import relaxed_positions
+from mps.relaxed import relaxed_path, relaxed_positions
 from mps.scene import Scene
 
 SQUARE, HEX = "square", "hex"
@@ -163,6 +164,28 @@ def relaxed_count(scene: Scene, options: MPSOptions) -> int:
     """
     nx, ny = square_counts(scene, options)
     return nx * ny
+
+
+def arrangement_file(scene: Scene, options: MPSOptions) -> Path | None:
+    """The file whose positions `options` start from in `scene`: the stored relaxed
+    arrangement of that count and box (which may not exist yet), the given run file, or
+    None for a lattice, hex or jittered start (made from the options alone)."""
+    if options.arrangement_is_file:
+        return Path(options.arrangement)
+    if options.arrangement == "relaxed":
+        return relaxed_path(scene.Lx, scene.Ly, relaxed_count(scene, options))
+    return None
+
+
+def arrangement_sha256(scene: Scene, options: MPSOptions) -> str | None:
+    """SHA-256 of the content of `arrangement_file`, or None when the run starts from no
+    file or its file does not exist. The run file records it and the run store keys on it:
+    the positions decide every number, so a regenerated arrangement is a different run, and
+    a run that starts from no file depends on no arrangement file."""
+    path = arrangement_file(scene, options)
+    if path is None or not path.is_file():
+        return None
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def resolve(scene: Scene, options: MPSOptions) -> Arrangement:

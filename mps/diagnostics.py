@@ -26,6 +26,13 @@ def state_diagnostics(stepper: Stepper, state: State, names: tuple[str, ...]) ->
         out["vrms"] = float(np.sqrt(speed2.mean()))
     if "max_speed" in names:
         out["max_speed"] = float(np.sqrt(speed2.max()))
+    # The mean velocity over the fluid of a closed box is zero for the exact flow (the
+    # box's volume does not move), so <u>/vrms and <v>/vrms measure how far the MPS
+    # velocity field is from conserving volume; a flux such as 1 + <v T> carries that bias.
+    for name, component in (("mean_u_over_vrms", state.u), ("mean_v_over_vrms", state.v)):
+        if name in names:
+            vrms = float(np.sqrt(speed2.mean()))
+            out[name] = float(component.mean()) / vrms if vrms > 0.0 else 0.0
     if "heat_content" in names:
         out["heat_content"] = float(state.T.sum() * area)
     for name in names:

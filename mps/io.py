@@ -39,6 +39,8 @@ DIAGNOSTIC_NAMES = (
     "kinetic_energy",
     "vrms",
     "max_speed",
+    "mean_u_over_vrms",
+    "mean_v_over_vrms",
     "nusselt_left",
     "nusselt_right",
     "nusselt_bottom",

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from mps.presets import method_name, preset_options
 from mps.scene_schema import finite_number
 
 ARRANGEMENTS = ("lattice", "hex", "jitter", "relaxed")
@@ -55,6 +56,9 @@ GRADIENTS = ("min-reference", "corrected", "lsmps")
 # Laplacian of viscosity and heat diffusion (the pressure matrix stays the standard one).
 LAPLACIANS = ("standard", "lsmps")
 SHIFTINGS = ("none", "fickian")  # particle shifting after the correction (Lind et al. 2012)
+# How buoyancy enters the momentum equation (mps.buoyancy): the seed's full Pr Ra (T - B C),
+# or its horizontal anomaly (less its horizontal mean at each height, a pure pressure term).
+BUOYANCY_FORMS = ("full", "horizontal-anomaly")
 
 
 class OptionsError(ValueError):
@@ -107,6 +111,7 @@ class MPSOptions:
     shifting: str = "none"
     # A of Lind et al. (2012): D = A l0 |u_i| dt.
     shifting_coefficient: float = SHIFTING_COEFFICIENT_DEFAULT
+    buoyancy: str = "full"
     viscosity: str = "implicit"
     diffusion: str = "implicit"
     courant: float = 0.2
@@ -168,6 +173,7 @@ class MPSOptions:
         _choice("shifting", self.shifting, SHIFTINGS)
         if _number("shifting_coefficient", self.shifting_coefficient) <= 0.0:
             raise _err("shifting_coefficient", self.shifting_coefficient, "must be > 0")
+        _choice("buoyancy", self.buoyancy, BUOYANCY_FORMS)
         _choice("viscosity", self.viscosity, IMPLICIT_EXPLICIT)
         _choice("diffusion", self.diffusion, IMPLICIT_EXPLICIT)
         c = _number("courant", self.courant)
@@ -196,27 +202,47 @@ class MPSOptions:
     # -- conversion
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> MPSOptions:
+        """Options from keys and values; a "method" key names a preset (mps.presets) whose
+        values the other keys given override."""
+        data = dict(data)
         allowed = [f.name for f in dataclasses.fields(cls)]
         for key, value in data.items():
-            if key not in allowed:
-                raise _err(key, value, f"unknown option; allowed: {', '.join(allowed)}")
-        return cls(**dict(data))
+            if key not in allowed and key != "method":
+                raise _err(key, value, f"unknown option; allowed: method, {', '.join(allowed)}")
+        if "method" in data:
+            try:
+                data = {**preset_options(data.pop("method")), **data}
+            except ValueError as exc:
+                raise OptionsError(str(exc)) from None
+        return cls(**data)
 
     @classmethod
     def from_toml(cls, path: str | Path) -> MPSOptions:
-        path = Path(path)
-        if not path.exists():
-            raise OptionsError(f"options file {str(path)!r} does not exist")
-        try:
-            data = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise OptionsError(f"options file {str(path)!r} is not valid TOML: {exc}") from None
-        if "mps" in data and isinstance(data["mps"], dict) and len(data) == 1:
-            data = data["mps"]  # an [mps] table is accepted as well as top-level keys
-        return cls.from_dict(data)
+        return cls.from_dict(read_options_toml(path))
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
+    @property
+    def method(self) -> str:
+        """The preset these options match, with what they change ("seed", "best with ...")."""
+        return method_name(self.to_dict(), dataclasses.asdict(MPSOptions()))
+
     def replace(self, **changes: Any) -> MPSOptions:
         return dataclasses.replace(self, **changes)
+
+
+def read_options_toml(path: str | Path) -> dict[str, Any]:
+    """The keys and values of an options TOML file as written (a "method" key unresolved),
+    checked by resolving them; top-level keys or one [mps] table."""
+    path = Path(path)
+    if not path.exists():
+        raise OptionsError(f"options file {str(path)!r} does not exist")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise OptionsError(f"options file {str(path)!r} is not valid TOML: {exc}") from None
+    if "mps" in data and isinstance(data["mps"], dict) and len(data) == 1:
+        data = data["mps"]  # an [mps] table is accepted as well as top-level keys
+    MPSOptions.from_dict(data)
+    return data

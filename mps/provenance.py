@@ -3,13 +3,15 @@
 The code hash decides whether a stored run is still valid (comparisons.store puts it in
 every run key). It covers the code that can execute in a run: the static import closure of
 the solver's entry modules within the project packages (`module_closure`, less the modules
-in EXCLUDED_MODULES that cannot change a number), hashed by CONTENT (`code_hash`), plus the
-shipped data those modules load. What follows from that:
+in EXCLUDED_MODULES that cannot change a number), hashed by CONTENT (`code_hash`). Data a run
+loads is not code: a relaxed arrangement decides only the runs that start from it, so its
+digest is in those runs' keys (mps.arrangements.arrangement_sha256, read by the run store)
+and not in the hash of every run. What follows from that:
 
 - Editing a module outside the closure (the command line, a benchmark, a study, the
   progress bar) never changes the hash.
-- Editing any module in the closure, or a shipped relaxed arrangement of a closure that
-  loads it, changes the hash.
+- Editing any module in the closure changes the hash. Shipping or regenerating a relaxed
+  arrangement does not: it changes the keys of the runs that start from it only.
 - Module names and paths are not hashed, only the multiset of module contents. Moving or
   renaming a file changes nothing as long as no content in the closure changes: a file
   outside the closure, or an entry module itself (its importers, the solver registry and
@@ -17,7 +19,6 @@ shipped data those modules load. What follows from that:
   the hash through its importers' edited import lines: their text changed, so the runs
   they compute are rightly treated as new. (Two modules exchanging their whole contents
   would go unnoticed; no real edit does that.)
-- A shipped data file is hashed with its name, since its loader finds it by name.
 
 The closure is found by reading source with `ast`; this module imports none of the
 modules it hashes (it sits at the bottom of mps and imports nothing from the project).
@@ -32,7 +33,7 @@ import importlib.metadata
 import importlib.util
 import platform
 import subprocess
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent
@@ -51,13 +52,11 @@ PROJECT_PACKAGES = ("mps", "reference", "comparisons")
 #   which measure the machine, and never feed back into a computed field.
 # - mps.provenance (this module) records where a run came from (versions, machine) and
 #   computes the key itself; a change of how the key is computed changes keys anyway.
-EXCLUDED_MODULES = frozenset({"mps.progress", "mps.timing", "mps.provenance"})
-
-# Shipped package data that decides numbers, hashed by content in every closure that
-# contains the module that loads it: the relaxed arrangement(s) read by mps.relaxed
-# (through mps.arrangements for arrangement = "relaxed"). Given as (package, glob within
-# it). Built-in scene TOML is not here: the scene text is part of every run key already.
-PACKAGE_DATA = {"mps.relaxed": (("mps", "data/*.nc"),)}
+# - mps.presets maps a method name to option values; MPSOptions.from_dict resolves the name
+#   before the options exist, and the resolved values are what the run and its key hold, so
+#   a preset's content reaches a number only through keyed options (it also names the
+#   preset in the run file's mps_method attribute, which no computation reads).
+EXCLUDED_MODULES = frozenset({"mps.progress", "mps.timing", "mps.provenance", "mps.presets"})
 
 # The entry modules of each built-in solver: the modules whose import closure computes its
 # runs. The solver registry (comparisons.solvers) is the authority and passes its own entry
@@ -155,10 +154,6 @@ class _SourceTree:
         path = self.source(module)
         return path is not None and path.name == "__init__.py"
 
-    def package_dir(self, package: str) -> Path | None:
-        path = self.source(package)
-        return path.parent if path is not None and path.name == "__init__.py" else None
-
 
 def _is_project_module(name: str) -> bool:
     return name.split(".")[0] in PROJECT_PACKAGES
@@ -250,35 +245,13 @@ def module_closure(entries: Sequence[str], *, root: str | Path | None = None) ->
     return _closure(entries, _SourceTree(root))
 
 
-def _data_files(closure: Iterable[str], tree: _SourceTree) -> dict[str, Path]:
-    """The package data files loaded by modules of `closure`, by their name in the package
-    ("mps/data/relaxed_1x1_N2500.nc")."""
-    files = {}
-    for module in closure:
-        for package, pattern in PACKAGE_DATA.get(module, ()):
-            directory = tree.package_dir(package)
-            if directory is None:
-                continue
-            for f in sorted(directory.glob(pattern)):
-                if f.is_file():
-                    files[f"{package}/{f.relative_to(directory).as_posix()}"] = f
-    return files
-
-
 def closure_digests(entries: Sequence[str], *, root: str | Path | None = None) -> dict[str, str]:
-    """SHA-256 of the content of each module in the closure of `entries` (keyed by module
-    name) and of each package data file it loads (keyed by its name in the package).
-
-    A data file's digest covers its name too: the loader finds a file by its name (the
-    relaxed arrangement's name holds its box and particle count), so a renamed file is
-    different data for the runs. A module's name is not hashed: its importers' text names it.
-    """
+    """SHA-256 of the content of each module in the closure of `entries`, keyed by module
+    name. A module's name is not hashed: its importers' text names it."""
     tree = _SourceTree(root)
-    closure = _closure(entries, tree)
-    digests = {m: hashlib.sha256(tree.source(m).read_bytes()).hexdigest() for m in closure}
-    for name, path in _data_files(closure, tree).items():
-        digests[name] = hashlib.sha256(name.encode() + b"\0" + path.read_bytes()).hexdigest()
-    return digests
+    return {
+        m: hashlib.sha256(tree.source(m).read_bytes()).hexdigest() for m in _closure(entries, tree)
+    }
 
 
 def code_hash(entries: Sequence[str], *, root: str | Path | None = None) -> str:

@@ -29,7 +29,7 @@ import numpy as np
 import xarray as xr
 
 from mps import driver, io
-from mps.arrangements import resolve
+from mps.arrangements import arrangement_sha256, resolve
 from mps.driver import TIME_EPS, RunStopped, checkpoint_path, lastgood_path
 from mps.options import MPSOptions, OptionsError
 from mps.particles import build_system
@@ -81,6 +81,8 @@ def diagnostic_names(stepper: Stepper) -> tuple[str, ...]:
     sc = stepper.scheme
     scene = stepper.system.scene
     names = ["kinetic_energy", "vrms", "max_speed"]
+    if sc.flow:
+        names += ["mean_u_over_vrms", "mean_v_over_vrms"]
     if sc.energy:
         names += [f"nusselt_{w}" for w, wall in scene.walls if wall.fixed_temperature]
         names.append("heat_content")
@@ -310,6 +312,9 @@ class MPSRun:
             "mps_ny": a.ny,
             "mps_l0": s.l0,
             "mps_arrangement_source": a.source,
+            "mps_method": stepper.options.method,
+            # The positions' file content ("" for a lattice, hex or jittered start).
+            "mps_arrangement_sha256": arrangement_sha256(s.scene, stepper.options) or "",
             "n_fluid": s.n_fluid,
             "n_wall": s.n_wall,
             "n_dummy": s.n_dummy,

@@ -39,6 +39,7 @@ import scipy.sparse as sp
 
 from mps import diagnostics as diag
 from mps import diffusion, shifting
+from mps.buoyancy import horizontal_anomaly
 from mps.diffusion import (  # noqa: F401 (ImplicitSolveError, jacobi_bicgstab: used from here)
     IMPLICIT_EXTRAPOLATE,
     ImplicitSolveError,
@@ -356,13 +357,19 @@ class Stepper:
                 if sc.compositional_buoyancy:
                     buoy = buoy - sc.buoyancy_ratio * state.C
                 force = sc.Pr * sc.Ra * buoy
+            # The solves' floor is set by the full buoyancy even when only its anomaly
+            # drives: at hydrostatic rest the anomaly is round-off, not a velocity scale.
+            full_force = force
+            if force is not None and self.options.buoyancy == "horizontal-anomaly":
+                slabs = max(1, round(s.scene.Ly / s.l0))  # one slab per particle row
+                force = horizontal_anomaly(force, state.y[:nf], s.scene.Ly, slabs)
             g = s.ghosts
             zero = np.zeros(s.n_ghost)
             # Each component's solve floor is at the speed: a component that is round-off
             # (u ~ 1e-13 when the flow is vertical) must not be solved to rtol of itself.
             speed = float(np.sqrt(np.max(state.u * state.u + state.v * state.v, initial=0.0)))
-            if force is not None:
-                speed = max(speed, dt * float(np.max(np.abs(force))))
+            if full_force is not None:
+                speed = max(speed, dt * float(np.max(np.abs(full_force))))
             u_star = self.diffuse(
                 hood,
                 state.u,

@@ -2,7 +2,7 @@
 benchmark (`rayleigh_taylor`, case 1a) against a grid-converged composition reference.
 
 Every solver runs the same scene: the projection solver and FiPy on a ladder of grids, MPS
-with the seed's method and with the best variant (corrected gradient + Fickian shifting) on a
+with the seed's method and with the best preset (`--method best`, mps.presets) on a
 ladder of particle counts. Each run is scored from its run file alone by
 `reference.composition_measures`: vrms(t) and its first maximum, the early growth rate, and
 at fixed times the L1 difference of C from the converged reference's C (every run's C put on
@@ -60,6 +60,7 @@ from comparisons.studies.composition_numbers import (
 from comparisons.studies.failures import failed_records_block
 from comparisons.studies.heavy_layer_numbers import particle_composition_check
 from comparisons.studies.measures import agreement_label
+from comparisons.studies.method_variants import BEST
 from mps.io import KIND_FLUID
 from mps.provenance import code_hash
 from mps.scene import Scene, load_scene
@@ -71,11 +72,10 @@ from reference.converged_composition import (
 SCENE = "rayleigh_taylor"
 STUDY_COMMAND = "mpsbench study composition"
 MPS_ARRANGEMENT = "hex"
-# The two MPS methods of the study: the seed's (today's defaults) and the measured best
-# variant of the hot_blob studies (tests/verification/test_mps_variants.py).
+# The two MPS methods of the study: the seed's (today's defaults) and the best preset.
 MPS_METHODS = {
     "seed's method": {},
-    "corrected + fickian": {"gradient": "corrected", "shifting": "fickian"},
+    BEST.name: BEST.changes,
 }
 # Where the grids' snapshots are taken (the scene's own output times, up to the end used).
 SNAPSHOT_TIMES = (0.0, 100.0, 200.0, 300.0, 500.0, 1000.0, 2000.0)
@@ -451,7 +451,7 @@ def _markdown(n: dict[str, Any], command: str, study: StartedStudy) -> str:
         "",
         f"MPS runs from the hexagonal lattice ({MPS_ARRANGEMENT}: a square lattice of whole rows "
         "and columns cannot fill the 0.9142 x 1 box) with the seed's method and with the "
-        f"corrected gradient + Fickian shifting, to t = {p.mps_end_time:g} ({MPS_END_TIME_REASON}"
+        f"best preset ({BEST.changes_text}), to t = {p.mps_end_time:g} ({MPS_END_TIME_REASON}"
         f"). The grids run to t = {p.end_time:g}.",
         "",
         "### The reference",

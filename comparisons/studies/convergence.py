@@ -58,6 +58,7 @@ from comparisons.studies.measures import (
     reference_errors,
     split_resolved,
 )
+from comparisons.studies.method_variants import BEST
 from mps.scene import Scene
 from reference.converged import load_converged_reference
 
@@ -74,12 +75,13 @@ class ConvergencePlan:
 
 # The seed's method does not converge on hot_blob (order ~0 at the particles, and it loses
 # particles from a lattice at N = 625 to 40,000 and from the jittered lattice at 160,000),
-# so the variants study's best variant, the corrected gradient with Fickian shifting,
-# runs as a series of its own: lattice and jittered lattice at every count but
-# 160,000 (the seed's 160,000 runs took 25-30 min to t = 0.0015-0.0022 before they stopped,
-# measured 2026-12-15; one to t = 0.005 with shifting would take about two hours).
-SERIES_VARIANT = "corrected+fickian"
-SERIES_VARIANT_OPTIONS = {"gradient": "corrected", "shifting": "fickian"}
+# so the best preset (mps.presets: the corrected gradient with Fickian shifting and the
+# horizontal-anomaly buoyancy) runs as a series of its own: lattice and jittered lattice
+# at every count but 160,000 (the seed's 160,000 runs took 25-30 min to t = 0.0015-0.0022
+# before they stopped, measured 2026-12-15; one to t = 0.005 with shifting would take about
+# two hours).
+SERIES_VARIANT = BEST.name
+SERIES_VARIANT_OPTIONS = BEST.changes
 SERIES_VARIANT_ARRANGEMENTS = ("lattice", "jitter")
 
 
@@ -427,8 +429,8 @@ def _markdown(data: ConvergenceData, command: str) -> str:
     ]
     if p.series_variant_counts:
         lines += [
-            f"The {SERIES_VARIANT} series (gradient corrected, Fickian shifting: the variants "
-            "study's best) runs from the lattice and the jittered lattice at N = "
+            f"The {SERIES_VARIANT} series (the best preset, `--method best`: "
+            f"{BEST.changes_text}) runs from the lattice and the jittered lattice at N = "
             + format_counts(p.series_variant_counts)
             + "; every other MPS series uses the seed's options. Runs that stopped (a particle "
             "through a wall) are listed below and are not in the fits.",

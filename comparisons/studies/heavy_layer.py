@@ -12,7 +12,7 @@ arrangement, `mps.relaxed`) and with the FiPy reference side by side:
   against MPS, whose C can only be 0 or 1;
 - snapshots of T and C;
 - benard at steady state: Nu and vrms from MPS (the seed's method and the
-  corrected+fickian variant) against every reference that supports free-slip walls
+  best preset) against every reference that supports free-slip walls
   (projection, fipy, pypde), with the differences from their mean.
 
 Each quantity is measured by `comparisons.studies.heavy_layer_numbers`; every number comes
@@ -67,16 +67,16 @@ from comparisons.studies.heavy_layer_numbers import (
     wall_time,
 )
 from comparisons.studies.measures import AGREEMENT, agreement_label
+from comparisons.studies.method_variants import BEST
 from mps.io import KIND_FLUID, read_run
 from mps.relaxed import relaxed_available, relaxed_path
 
 ARRANGEMENT = "relaxed"  # the seed's arrangement (a), for every MPS run of the study
-# Beside the seed's method, the heavy layer with the MPS variant that fixed the lattice
-# start and the onset in the variants study (mps.options; tests/verification/
-# test_mps_variants.py): the corrected gradient with Fickian shifting.
-VARIANT_OPTIONS = {"gradient": "corrected", "shifting": "fickian"}
-VARIANT_NAME = "corrected gradient + Fickian shifting"
-VARIANT_SOLVER = "mps corrected+fickian"  # its name in the steady table
+# Beside the seed's method, the heavy layer with the best preset (mps.presets, `--method
+# best`): the corrected gradient with Fickian shifting and the horizontal-anomaly buoyancy.
+VARIANT_OPTIONS = BEST.changes
+VARIANT_NAME = "the best preset"
+VARIANT_SOLVER = "mps best"  # its name in the steady table
 VARIANT_LABEL = f"{VARIANT_SOLVER} heavy_layer"
 # The same variant's benard run: its steady Nu and vrms beside the seed's method's.
 VARIANT_BENARD_LABEL = f"{VARIANT_SOLVER} benard"
@@ -415,10 +415,6 @@ def _snapshot_times(mps_maxima: list[tuple[float, float, float]], end_time: floa
     return sorted(set(round(t, 9) for t in times))
 
 
-def _options_text(options: dict[str, Any]) -> str:
-    return ", ".join(f"{k} = {v}" for k, v in options.items())
-
-
 def _maxima_text(found: list[tuple[float, float, float]]) -> str:
     if not found:
         return "none"
@@ -452,7 +448,7 @@ def _markdown(numbers: dict[str, Any], command: str) -> str:
         f"FiPy: {p.grid} x {p.grid} cells, composition advected by a TVD scheme with no "
         f"diffusion. Both run to t = {p.end_time:g}: {END_TIME_REASON}. Beside the seed's "
         f"method, the heavy layer also runs with the MPS variant {VARIANT_NAME} "
-        f"(`{_options_text(VARIANT_OPTIONS)}`, same arrangement (a)).",
+        f"(`{BEST.changes_text}`, same arrangement (a)).",
         "",
         numbers["arrangement_note"],
         "",

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from mps.options import MPSOptions, OptionsError
+from mps.presets import preset_options
 
 DEFAULT_NAME = "seed default"
 
@@ -21,6 +22,11 @@ class MethodVariant:
 
     name: str
     changes: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def changes_text(self) -> str:
+        """The changes as "key = value, ..." for the report."""
+        return ", ".join(f"{k} = {v}" for k, v in self.changes.items())
 
     @property
     def groups(self) -> tuple[str, ...]:
@@ -38,6 +44,7 @@ SINGLE_VARIANTS = (
     MethodVariant("gradient lsmps", {"gradient": "lsmps"}),
     MethodVariant("laplacian lsmps", {"laplacian": "lsmps"}),
     MethodVariant("shifting fickian", {"shifting": "fickian"}),
+    MethodVariant("buoyancy horizontal-anomaly", {"buoyancy": "horizontal-anomaly"}),
 )
 # Combinations that the stepper's own measurements singled out (tests/verification/
 # test_mps_variants.py, 2026-12-14): the corrected gradient, which blows up alone, runs
@@ -50,6 +57,9 @@ COMBINED_VARIANTS = (
     ),
     MethodVariant("ppe hs + shifting fickian", {"ppe_source": "hs", "shifting": "fickian"}),
 )
+# The best preset (mps.presets "best", its evidence in its docstring) by its option values:
+# the method the convergence, heavy-layer and composition studies run beside the seed's.
+BEST = MethodVariant("best", preset_options("best"))
 
 
 def unavailable_reason(changes: dict[str, Any]) -> str | None:

@@ -105,6 +105,21 @@ def test_variant_flags_reach_the_options():
     assert options.shifting_coefficient == 3.0
 
 
+def test_method_flag_with_a_file_and_flags_over_it(tmp_path):
+    from mps.options import MPSOptions
+
+    path = tmp_path / "o.toml"
+    path.write_text('courant = 0.1\nshifting = "none"\n')
+    args = cli.build_parser().parse_args(
+        ["run", "hot_blob", "--method", "best", "--options", str(path), "--courant", "0.3"]
+    )
+    options = cli._mps_options(args)
+    # The preset under the file's keys, the flags over both.
+    expected = MPSOptions.from_dict({"method": "best", "shifting": "none", "courant": 0.3})
+    assert options == expected
+    assert options.method == "best with courant=0.3, shifting=none"
+
+
 def test_variant_run_is_recorded(tmp_path):
     """A two-step run through the CLI records the variant in the run file's options."""
     import json

@@ -326,9 +326,8 @@ def test_missing_relaxed_arrangements_are_made_once_each_before_dispatch(tmp_pat
         RunSpec("mps", SCENE, {"particles": 256, "arrangement": "relaxed", "courant": 5.0}),
         spec(1.0),  # not an MPS run
     ]
-    jobs = [(store.key(s), s, store.path_for(s), None) for s in specs[:4] + specs[5:]]
-    jobs.append(("bad", specs[4], tmp_path / "bad.nc", None))  # bad input: left to its run
-    assert executor._make_missing_arrangements(jobs, progress=False) == {}
+    # specs[4] is bad input (Courant 5): left to its run, which reports it.
+    assert executor._make_missing_arrangements(specs, store, False, progress=False) == {}
     assert made == [(1.0, 1.0, 256), (1.0, 1.0, 400)]
 
 

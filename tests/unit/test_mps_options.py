@@ -109,3 +109,43 @@ def test_missing_or_unfitting_arrangement_file(tmp_path: Path):
     junk.write_text("not netcdf")
     with pytest.raises(OptionsError, match="arrangement"):
         resolve(scene, MPSOptions(arrangement=str(junk)))
+
+
+def test_presets_resolve_to_their_documented_options():
+    from mps.presets import PRESETS
+
+    assert PRESETS["seed"] == {}
+    assert MPSOptions.from_dict({"method": "seed"}) == MPSOptions()
+    best = MPSOptions.from_dict({"method": "best"})
+    assert (best.gradient, best.shifting, best.buoyancy) == (
+        "corrected",
+        "fickian",
+        "horizontal-anomaly",
+    )
+    # Every other option stays at the seed's value.
+    changed = {k for k, v in best.to_dict().items() if v != MPSOptions().to_dict()[k]}
+    assert changed == set(PRESETS["best"])
+    assert best.method == "best" and MPSOptions().method == "seed"
+
+
+def test_a_flag_beside_a_preset_overrides_that_option_only():
+    best = MPSOptions.from_dict({"method": "best"}).to_dict()
+    changed = MPSOptions.from_dict({"method": "best", "shifting": "none", "particles": 900})
+    assert changed.shifting == "none" and changed.particles == 900
+    differs = {k for k, v in changed.to_dict().items() if v != best[k]}
+    assert differs == {"shifting", "particles"}
+    # Where a run starts is not part of its method's name.
+    assert changed.method == "best with shifting=none"
+
+
+def test_an_unknown_preset_is_named():
+    with pytest.raises(OptionsError, match="method = 'fastest': allowed: seed, best"):
+        MPSOptions.from_dict({"method": "fastest"})
+
+
+def test_a_preset_in_an_options_file(tmp_path: Path):
+    path = tmp_path / "o.toml"
+    path.write_text('method = "best"\ncourant = 0.1\n')
+    options = MPSOptions.from_toml(path)
+    assert options.gradient == "corrected" and options.courant == 0.1
+    assert options.method == "best with courant=0.1"

@@ -1,5 +1,6 @@
 """The MPS run loop: run files, exact output times, blow-up reports, checkpoint and resume."""
 
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -31,9 +32,14 @@ def test_run_file_layout_and_exact_output_times(tmp_path: Path):
         "divergence_rms",
         "ppe_iterations",
         "ppe_residual",
+        "mean_u_over_vrms",
+        "mean_v_over_vrms",
     ):
         assert name in back, name
+    # The mean velocity over the fluid, as a fraction of vrms, can be no more than 1.
+    assert np.all(np.abs(back.mean_v_over_vrms.values) <= 1.0 + 1e-12)
     assert io.options_of(back)["particles"] == 400
+    assert back.attrs["mps_method"] == "seed" and back.attrs["mps_arrangement_sha256"] == ""
     assert back.attrs["n_fluid"] == 400 and back.attrs["stop_reason"] == "end_time"
     assert np.all(np.diff(back.t_diag.values) >= 2e-5 * (1 - 1e-9))
     assert float(back.ppe_residual.values[1:].max()) < 1e-8
@@ -46,6 +52,8 @@ def test_run_file_layout_and_exact_output_times(tmp_path: Path):
     )
     fluid = again.kind.values == 0
     assert np.array_equal(again.x.values[0][fluid], back.x.values[-1][back.kind.values == 0])
+    # ... and records the content of the file it started from.
+    assert again.attrs["mps_arrangement_sha256"] == hashlib.sha256(out.read_bytes()).hexdigest()
 
 
 def test_blowup_names_particle_step_time_and_writes_last_good_state(tmp_path: Path):

@@ -92,8 +92,10 @@ def test_closures_on_the_current_tree():
     assert not any(
         m.startswith(("mps.kernels", "mps.run", "comparisons")) for m in projection_closure
     )
-    # The shipped relaxed arrangement is hashed for MPS, whose closure loads it, only.
-    assert any(name.startswith("mps/data/") for name in closure_digests(MPS))
+    # Data is not code: a relaxed arrangement is in the keys of the runs that start from it.
+    assert all("/" not in name for name in closure_digests(MPS))
+    # A preset reaches a number only through the option values it resolves to.
+    assert "mps.presets" not in mps_closure
     assert not any("/" in name for name in closure_digests(PROJECTION))
 
 
@@ -164,23 +166,47 @@ def test_a_shared_module_edit_changes_both_keys(tree):
     assert after["mps"] != before["mps"] and after["projection"] != before["projection"]
 
 
-def test_the_shipped_relaxed_arrangement_is_in_the_mps_key_only(tree):
+def test_a_preset_edit_keeps_the_keys(tree):
     before = keys(tree)
-    (data,) = (tree / "mps" / "data").glob("*.nc")
-    content = bytearray(data.read_bytes())
-    content[-1] ^= 1
-    data.write_bytes(bytes(content))
-    after = keys(tree)
-    assert after["mps"] != before["mps"]
-    assert after["projection"] == before["projection"]
+    change_one_character(tree / "mps" / "presets.py")
+    assert keys(tree) == before
 
 
-def test_a_renamed_relaxed_arrangement_changes_the_mps_key(tree):
-    # mps.relaxed finds the shipped file by its name (box and particle count).
-    before = keys(tree)
-    (data,) = (tree / "mps" / "data").glob("*.nc")
-    data.rename(data.with_name("relaxed_1x1_N2501.nc"))
-    assert keys(tree)["mps"] != before["mps"]
+def _spec(arrangement: str, **options) -> store.RunSpec:
+    from mps.scene import load_scene
+
+    scene = load_scene("hot_blob")
+    return store.RunSpec("mps", scene, {"particles": 16, "arrangement": arrangement, **options})
+
+
+def test_a_relaxed_arrangement_is_in_the_keys_of_the_runs_that_start_from_it(
+    tmp_path, monkeypatch
+):
+    monkeypatch.setenv("MPSBENCH_CACHE", str(tmp_path))
+    relaxed, lattice = _spec("relaxed"), _spec("lattice")
+    missing = store.run_key(relaxed), store.run_key(lattice)
+    arrangement = tmp_path / "arrangements" / "relaxed_1x1_N16.nc"
+    arrangement.parent.mkdir()
+    arrangement.write_bytes(b"positions")
+    made = store.run_key(relaxed), store.run_key(lattice)
+    arrangement.write_bytes(b"other positions")
+    remade = store.run_key(relaxed), store.run_key(lattice)
+    # A missing arrangement is not the file it becomes, and a regenerated one is another run.
+    assert len({missing[0], made[0], remade[0]}) == 3
+    # A lattice start depends on no arrangement file.
+    assert missing[1] == made[1] == remade[1]
+
+
+def test_a_preset_and_its_values_are_one_run():
+    from mps.presets import PRESETS
+
+    assert store.run_key(_spec("lattice", method="best")) == store.run_key(
+        _spec("lattice", **PRESETS["best"])
+    )
+    assert store.run_key(_spec("lattice", method="seed")) == store.run_key(_spec("lattice"))
+    assert store.run_key(_spec("lattice", method="best", shifting="none")) != store.run_key(
+        _spec("lattice", method="best")
+    )
 
 
 def test_a_moved_entry_module_with_unchanged_content_keeps_its_key(tree):

@@ -1,0 +1,75 @@
+"""Named MPS methods: a name for a set of option values, resolved before a run exists.
+
+- "seed": the seed study's method, every option at its default (Koshizuka & Oka's
+  number-density source, the min-reference gradient, the standard Laplacian, no
+  shifting, full buoyancy).
+- "best": the measured best variant. The corrected gradient with Fickian shifting is
+  the only variant with a converging at-particles error on hot_blob: order 2.29 in l0
+  at t = 0.005 from the jittered lattice at N = 625 and 2,500, where the seed's method
+  reads -0.01 (reports/variants.md, `make compare`). Buoyancy enters as its horizontal
+  anomaly (mps.buoyancy), which leaves a pure pressure term out of the momentum
+  equation. Measured 2026-12-17 with the accuracy tier's runs (tests/regression/
+  accuracy_study.py, against the converged reference at t = 0.005): at-particles RMS
+  error of T 0.0104 -> 0.0069 at N = 2,500 and 0.0506 -> 0.0433 at N = 625, order
+  2.29 -> 2.66; the seed's method from the lattice 0.048 -> 0.030. The stratified fluid
+  at rest (T = y, Ra 1e5, Pr 1, to t = 0.06, N = 2,500) peaks at a speed of 1.3
+  (jittered lattice) and 1.6 (relaxed) where the full buoyancy reaches 22
+  (tests/verification/test_mps_buoyancy.py). It does not change the Rayleigh-Taylor
+  overturn: first vrms maximum 0.00687 at t = 132.5 against 0.00684 at 130.5 (N = 625,
+  hex), both about twice the converged 0.00312 (reports/composition.md).
+
+A preset is sugar for its option values: MPSOptions.from_dict({"method": "best", ...})
+is the options of the preset updated with the other keys given (flags override the
+preset), and the run file and the run store hold those resolved values only, never the
+name. So the code that computes a run never reads this module; the run file's
+`mps_method` names the preset its options match (`method_name`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "seed": {},
+    "best": {"gradient": "corrected", "shifting": "fickian", "buoyancy": "horizontal-anomaly"},
+}
+
+# Options that say where a run starts and how it is run, not which method it is.
+NOT_METHOD = frozenset(
+    {
+        "particles",
+        "spacing",
+        "arrangement",
+        "jitter_amplitude",
+        "arrangement_seed",
+        "checkpoint_every",
+        "max_steps",
+    }
+)
+
+
+def preset_options(name: Any) -> dict[str, Any]:
+    """The option values of preset `name`; a ValueError names the allowed presets."""
+    if not isinstance(name, str) or name not in PRESETS:
+        raise ValueError(
+            f"MPS option method = {name!r}: allowed: {', '.join(PRESETS)} (a named preset)"
+        )
+    return dict(PRESETS[name])
+
+
+def method_name(options: Mapping[str, Any], defaults: Mapping[str, Any]) -> str:
+    """The preset that `options` (a full options dict) match, with what they change.
+
+    "best" for the best preset's values, "best with courant=0.1" for it with one change;
+    among presets the one needing the fewest changes, the seed's on a tie.
+    """
+    described = []
+    for name, values in PRESETS.items():
+        expected = {**defaults, **values}
+        changes = {k: v for k, v in options.items() if k not in NOT_METHOD and v != expected.get(k)}
+        described.append((len(changes), name, changes))
+    count, name, changes = min(described, key=lambda item: item[0])
+    if not count:
+        return name
+    return f"{name} with " + ", ".join(f"{k}={v}" for k, v in sorted(changes.items()))

@@ -1,0 +1,82 @@
+"""The horizontal-anomaly buoyancy (mps.buoyancy): a pure pressure term less, and rest kept.
+
+In a box with vertical side walls a force f(y) e_y is a gradient, so removing the horizontal
+mean of the buoyancy at each height changes the pressure only. These tests hold the
+profile's exactness and what it buys: a stably stratified fluid at rest stays at rest.
+"""
+
+import numpy as np
+import pytest
+
+from mps.buoyancy import horizontal_anomaly, horizontal_mean_profile
+from mps.options import MPSOptions
+from mps.run import run_mps
+from mps.scene import loads_scene
+from tests.analytic_scenes import scene_text
+
+
+def _jittered_points(n_side: int, seed: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    l0 = 1.0 / n_side
+    centres = (np.arange(n_side) + 0.5) * l0
+    x, y = (a.ravel() for a in np.meshgrid(centres, centres))
+    rng = np.random.default_rng(seed)
+    return x + rng.uniform(-0.3, 0.3, x.size) * l0, y + rng.uniform(-0.3, 0.3, y.size) * l0
+
+
+def test_a_field_linear_in_height_is_its_own_profile():
+    x, y = _jittered_points(30)
+    values = 7.0e4 * y - 3.0
+    anomaly = horizontal_anomaly(values, y, 1.0, 30)
+    assert np.max(np.abs(anomaly)) < 1e-9 * np.max(np.abs(values))
+
+
+def test_a_field_with_no_horizontal_mean_keeps_its_anomaly():
+    # cos(2 pi x) has zero mean along every row of the lattice (30 equally spaced columns).
+    centres = (np.arange(30) + 0.5) / 30.0
+    x, y = (a.ravel() for a in np.meshgrid(centres, centres))
+    values = np.cos(2.0 * np.pi * x) * (1.0 + y)
+    profile = horizontal_mean_profile(values, y, 1.0, 30)
+    assert np.max(np.abs(profile)) < 1e-12
+    np.testing.assert_allclose(horizontal_anomaly(values, y, 1.0, 30), values, atol=1e-12)
+
+
+def test_a_profile_is_a_function_of_height_alone():
+    x, y = _jittered_points(20)
+    rng = np.random.default_rng(0)
+    values = rng.normal(size=x.size)
+    profile = horizontal_mean_profile(values, y, 1.0, 20)
+    # Two particles at the same height get the same profile value.
+    order = np.argsort(y)
+    again = horizontal_mean_profile(values, y[order], 1.0, 20)
+    np.testing.assert_allclose(again, profile[order])
+
+
+HYDROSTATIC_LONG = scene_text(
+    "hydrostatic",
+    "time.end=0.06",
+    "time.outputs=[0.0, 0.06]",
+    "time.diagnostics_interval=1.0e-3",
+)
+
+
+@pytest.mark.parametrize(
+    ("buoyancy", "bound"),
+    [
+        # Measured 2026-12-17 (N = 2,500, jittered lattice 0.1 l0, best preset): peak max
+        # speed 1.28, 0.06 at t = 0.06. With the full buoyancy the same run peaks at 22.3
+        # (16.7 at t = 0.06); the relaxed arrangement 1.57 against 22.9. Bound 1.3 x measured.
+        ("horizontal-anomaly", 1.3 * 1.28),
+    ],
+)
+def test_the_stratified_fluid_at_rest_stays_at_rest(buoyancy, bound):
+    """T = y, Ra 1e5, Pr 1, no-slip box, to t = 0.06: the seed's full buoyancy lets the
+    particle pressure gradient's error on the hydrostatic load Pr Ra y drive a speed of ~20
+    (and the seed's method loses a particle from the lattice at step 31); the anomaly leaves
+    only what the temperature's own departure from T(y) drives."""
+    options = MPSOptions.from_dict(
+        {"method": "best", "buoyancy": buoyancy, "particles": 2500, "arrangement": "jitter"}
+    )
+    ds = run_mps(loads_scene(HYDROSTATIC_LONG), options, progress=False)
+    peak = float(ds.max_speed.values.max())
+    print(f"peak max speed {peak:.3g}, at the end {float(ds.max_speed.values[-1]):.3g}")
+    assert peak < bound
