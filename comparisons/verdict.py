@@ -93,9 +93,31 @@ def _ratio(numerator: float, denominator: float) -> float:
     return numerator / denominator if denominator > 0.0 else math.inf
 
 
-def arrangement_verdict(n: dict[str, Any]) -> Verdict:
+def arrangement_verdict(n: dict[str, Any] | None, conv: dict[str, Any] | None = None) -> Verdict:
     """(a) against (b): their RMS mismatch from the converged reference at the last figure
-    time, judged by the gap against FLOOR_MARGIN x the interpolation floor."""
+    time, judged by the gap against FLOOR_MARGIN x the interpolation floor; with the
+    convergence study's numbers, the answer as N grows for each method as well."""
+    if n is None:
+        if not conv or "arrangement_answer" not in conv:
+            raise KeyError("arrangement")
+        return Verdict(
+            "no (a)/(b) pair at the seed's count: the arrangement study did not run",
+            "the (a)-(b) difference is judged against the root sum of squares of the two "
+            "runs' interpolation floors at each N",
+            f"As N grows: {conv['arrangement_answer']}",
+        )
+    verdict = _arrangement_at_the_seed_count(n)
+    if not conv or "arrangement_answer" not in conv:
+        return verdict
+    return Verdict(
+        verdict.number,
+        verdict.floor + "; as N grows, the (a)-(b) difference is judged against the root "
+        "sum of squares of the two runs' interpolation floors at each N",
+        verdict.answer + f". As N grows: {conv['arrangement_answer']}",
+    )
+
+
+def _arrangement_at_the_seed_count(n: dict[str, Any]) -> Verdict:
     mm = n["mismatch"]
     ref = (
         "converged"
@@ -472,8 +494,8 @@ def composition_verdict(n: dict[str, Any]) -> Verdict:
 VERDICT_QUESTIONS: tuple[tuple[str, tuple[str, ...], Any], ...] = (
     (
         "(1) Does the initial arrangement matter?",
-        ("arrangement",),
-        lambda s: arrangement_verdict(s["arrangement"]),
+        ("arrangement", "convergence"),
+        lambda s: arrangement_verdict(s.get("arrangement"), s.get("convergence")),
     ),
     (
         "(2) Does MPS converge, and at what order?",

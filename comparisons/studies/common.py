@@ -30,7 +30,6 @@ from comparisons.store import RunSpec, RunStore
 from mps.io import atomic_write_text, read_run
 from mps.options import MPSOptions
 from mps.provenance import code_hash
-from mps.relaxed import relaxed_available
 from mps.scene import Scene, load_scene
 from reference.converged import make_converged_reference
 
@@ -192,11 +191,6 @@ def grid_run(scene: Scene, solver: str, n: int) -> StudyRun:
     """A grid solver's run on n cells per side."""
     label = f"{solver} {n}"
     return StudyRun(label, RunSpec(solver, scene, {"grid": n}, label=solver), solver, grid=n)
-
-
-def relaxed_missing(counts: tuple[int, ...]) -> list[int]:
-    """Counts for which the relaxed arrangement (a) is not available (not made here)."""
-    return [n for n in counts if not relaxed_available(n)]
 
 
 def unique_runs(runs: Iterable[StudyRun]) -> list[StudyRun]:

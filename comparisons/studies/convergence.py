@@ -23,6 +23,12 @@ import numpy as np
 import xarray as xr
 
 from comparisons.plots import new_figure, save_figure
+from comparisons.studies.arrangement_effect import (
+    answer_line,
+    effect_rows,
+    figure_arrangement_effect,
+    markdown_block,
+)
 from comparisons.studies.common import (
     ARRANGEMENT_NAMES,
     FULL_LEVELS,
@@ -37,7 +43,6 @@ from comparisons.studies.common import (
     grid_run,
     mps_run,
     read_results,
-    relaxed_missing,
     study_scene,
     study_start,
     write_csv,
@@ -82,7 +87,9 @@ class ConvergencePlan:
 # two hours).
 SERIES_VARIANT = BEST.name
 SERIES_VARIANT_OPTIONS = BEST.changes
-SERIES_VARIANT_ARRANGEMENTS = ("lattice", "jitter")
+SERIES_VARIANT_ARRANGEMENTS = ("relaxed", "lattice", "jitter")
+EFFECT_TABLE = "convergence_arrangement_effect.csv"
+EFFECT_FIGURE = "fig_arrangement_effect.png"
 
 
 def plan(quick: bool) -> ConvergencePlan:
@@ -109,12 +116,12 @@ def plan(quick: bool) -> ConvergencePlan:
 
 
 def convergence_runs(p: ConvergencePlan, scene: Scene) -> list[StudyRun]:
-    missing = set(relaxed_missing(p.counts))
+    # (a) relaxed at every count: a count whose arrangement is not shipped is made by the
+    # executor first (comparisons.relaxation), and one that cannot be made fails its runs,
+    # which the page lists; no other arrangement stands in for it.
     runs = []
     for n in p.counts:
         for arrangement in p.arrangements:
-            if arrangement == "relaxed" and n in missing:
-                continue  # the jittered lattice stands in for it (said in the markdown)
             runs.append(mps_run(scene, n, arrangement))
     for n in p.series_variant_counts:
         for arrangement in SERIES_VARIANT_ARRANGEMENTS:
@@ -298,7 +305,6 @@ class ConvergenceData:
     reference: xr.Dataset
     rows: list[dict[str, Any]]
     orders: dict[tuple[str, float], dict[str, Any]]
-    relaxed_missing: list[int]
 
     @property
     def reference_error(self) -> dict[float, float]:
@@ -322,7 +328,6 @@ def collect(runs: list[StudyRun], p: ConvergencePlan, study: StartedStudy) -> Co
         reference,
         rows,
         orders(rows),
-        relaxed_missing(p.counts),
     )
 
 
@@ -342,8 +347,16 @@ def run_study(settings: StudySettings) -> StudyResult:
     ]
     table = write_csv(out_dir / "convergence_errors.csv", data.rows)
     order_table = write_csv(out_dir / "convergence_orders.csv", order_rows(data.orders))
+    effect = effect_rows(data.runs, data.rows, data.datasets, data.reference, ("", SERIES_VARIANT))
+    effect_table = write_csv(out_dir / EFFECT_TABLE, effect)
+    figures.append(figure_arrangement_effect(effect, out_dir / EFFECT_FIGURE, command))
     run_seconds = sum(r["wall_time"] for r in data.rows if r["time"] == ERROR_TIMES[0])
-    markdown = _markdown(data, command) + study.timing_note(run_seconds)
+    markdown = (
+        _markdown(data, command)
+        + "\n".join(markdown_block(effect, EFFECT_FIGURE, EFFECT_TABLE))
+        + "\n\n"
+        + study.timing_note(run_seconds)
+    )
     numbers = {
         "orders": {
             f"{k[0]} t={k[1]:g}": (v["l0"].slope, v["l0"].stderr)
@@ -356,6 +369,8 @@ def run_study(settings: StudySettings) -> StudyResult:
             if "l0_at_particles" in v
         },
         "failed": {k: str(v) for k, v in data.failed.items()},
+        "arrangement_effect": effect,
+        "arrangement_answer": answer_line(effect),
         "total_wall_time": sum(r["wall_time"] for r in data.rows if r["time"] == ERROR_TIMES[0]),
     }
     # The at-particles fits with their series' arrangement and options and the counts they
@@ -374,7 +389,9 @@ def run_study(settings: StudySettings) -> StudyResult:
         for (name, t), v in data.orders.items()
         if "l0_at_particles" in v
     ]
-    return StudyResult("convergence", markdown, figures, [table, order_table], numbers)
+    return StudyResult(
+        "convergence", markdown, figures, [table, order_table, effect_table], numbers
+    )
 
 
 def order_rows(fits: dict[tuple[str, float], dict[str, Any]]) -> list[dict[str, Any]]:
@@ -430,18 +447,11 @@ def _markdown(data: ConvergenceData, command: str) -> str:
     if p.series_variant_counts:
         lines += [
             f"The {SERIES_VARIANT} series (the best preset, `--method best`: "
-            f"{BEST.changes_text}) runs from the lattice and the jittered lattice at N = "
+            f"{BEST.changes_text}) runs from (a) relaxed, the lattice and the jittered "
+            "lattice at N = "
             + format_counts(p.series_variant_counts)
             + "; every other MPS series uses the seed's options. Runs that stopped (a particle "
             "through a wall) are listed below and are not in the fits.",
-            "",
-        ]
-    if data.relaxed_missing:
-        missing = format_counts(data.relaxed_missing)
-        lines += [
-            f"Note: the relaxed arrangement (a) is not available for N = {missing}; those "
-            "counts have only the lattice (b) and the jittered lattice (0.1 l0), which stands "
-            "in for a disordered start.",
             "",
         ]
     if any(r.grid == p.converged_levels[1] and r.solver == "projection" for r in data.runs):

@@ -37,8 +37,8 @@ import xarray as xr
 from scipy.stats import linregress
 
 from comparisons.at_particles import AT_PARTICLES, error_at_particles
-from comparisons.interpolate import time_index
-from comparisons.mismatch import field_mismatch, mismatch_over_time
+from comparisons.interpolate import particle_run_to_grid, time_index
+from comparisons.mismatch import field_mismatch, mismatch_over_time, rms_difference
 from comparisons.studies.common import FIGURE_TIMES, StudyError, StudyRun, run_wall_time
 from reference.converged import restrict
 
@@ -109,6 +109,18 @@ def grid_error(run: xr.Dataset, reference: xr.Dataset, time: float) -> dict[str,
         )
         T = xr.DataArray(values, dims=("y", "x"), coords={"x": reference["x"], "y": reference["y"]})
     return field_mismatch(T, reference, time)
+
+
+def ab_difference(
+    first: xr.Dataset, second: xr.Dataset, reference: xr.Dataset, times: Sequence[float]
+) -> dict[float, float]:
+    """RMS difference of T between two particle runs at `times`, both interpolated (METHOD)
+    onto the reference's cells: the (a)-(b) difference of the arrangement question."""
+    gx, gy = reference["x"].values, reference["y"].values
+    fields = [
+        particle_run_to_grid(ds, gx, gy, METHOD, "T", list(times)).values for ds in (first, second)
+    ]
+    return {t: rms_difference(fields[0][k], fields[1][k]) for k, t in enumerate(times)}
 
 
 def particle_errors(

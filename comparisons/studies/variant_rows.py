@@ -18,13 +18,12 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from comparisons.interpolate import particle_run_to_grid
-from comparisons.mismatch import rms_difference
 from comparisons.studies.common import StudyRun, run_wall_time
 from comparisons.studies.failures import failure_details, failure_record
 from comparisons.studies.measures import (
     METHOD,
     ORDER_MEASURES,
+    ab_difference,
     at_particle_errors,
     fit_order,
     particle_errors,
@@ -173,7 +172,6 @@ def pair_differences(
 ) -> dict[str, dict[float, float]]:
     """RMS difference of T between (a) and (b) per variant and time, both interpolated
     (METHOD) onto the reference's cells; variants with a failed (a) or (b) are absent."""
-    gx, gy = reference["x"].values, reference["y"].values
     by_variant: dict[str, dict[str, xr.Dataset]] = {}
     for vr in vruns:
         if vr.role in ("a", "b") and vr.run.label in datasets:
@@ -182,11 +180,7 @@ def pair_differences(
     for name, pair in by_variant.items():
         if len(pair) < 2:
             continue
-        fields = {
-            role: particle_run_to_grid(ds, gx, gy, METHOD, "T", list(times)).values
-            for role, ds in pair.items()
-        }
-        out[name] = {t: rms_difference(fields["a"][k], fields["b"][k]) for k, t in enumerate(times)}
+        out[name] = ab_difference(pair["a"], pair["b"], reference, times)
     return out
 
 

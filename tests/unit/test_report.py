@@ -33,7 +33,7 @@ ANCHORS = {
     "variants": "mps-variants-hot_blob",
 }
 ROW_STUDIES = (
-    ("arrangement",),
+    ("arrangement", "convergence"),
     ("variants", "convergence"),
     ("pareto",),
     ("stability",),
@@ -88,6 +88,8 @@ def _convergence_numbers():
         },
         "at_particles_fits": fits,
         "failed": {},
+        "arrangement_answer": "At t = 0.005: seed's method: (a)-(b) RMS difference of T "
+        "3.10e-02 at N = 625 (resolved at every N)",
         "total_wall_time": 1528.0,
     }
 
@@ -323,6 +325,7 @@ def test_the_verdict_table_has_the_seven_questions_in_order_with_their_links():
     assert "(a) relaxed 1.67e-02, (b) lattice 4.69e-02 (ratio 2.81)" in arrangement_row[1]
     assert "interpolation floor 9.2e-03" in arrangement_row[2]
     assert arrangement_row[3].startswith("Yes: (a) relaxed is 2.81x closer")
+    assert "As N grows: At t = 0.005: seed's method" in arrangement_row[3]
     assert "seed's method -0.09 ± 0.01 (N = 625, 2,500, 10,000)" in order_row[1]
     assert "gradient corrected + shifting fickian 2.16 ± 0.06" in order_row[1]
     assert "corrected+fickian 1.86 ± 0.17 (N = 625, 2,500, 10,000, 40,000)" in order_row[1]

@@ -401,12 +401,13 @@ def test_convergence_and_pareto_plans_build_valid_specs(quick):
     assert len(labels) == len(set(labels))
     counts = {r.particles for r in runs if r.solver == "mps"}
     assert counts == ({625, 2500, 10000} if quick else {625, 2500, 10000, 40000, 160000})
-    assert {"lattice", "jitter"} <= {r.arrangement for r in runs}
-    # relaxed only where it exists: never made by a study
-    missing = set(common.relaxed_missing(p.counts))
-    assert not any(r.arrangement == "relaxed" and r.particles in missing for r in runs)
+    # (a) relaxed at every count, for both methods: never replaced by another arrangement.
+    seed = {(r.arrangement, r.particles) for r in runs if r.solver == "mps" and not r.variant}
+    assert {(a, n) for a in ("relaxed", "lattice", "jitter") for n in p.counts} <= seed
     series = {(r.arrangement, r.particles) for r in runs if r.variant == conv.SERIES_VARIANT}
-    assert series == {(a, n) for a in ("lattice", "jitter") for n in p.series_variant_counts}
+    assert series == {
+        (a, n) for a in ("relaxed", "lattice", "jitter") for n in p.series_variant_counts
+    }
 
 
 def test_steady_benard_rows_differ_from_the_references_mean():
@@ -494,3 +495,41 @@ def test_each_report_mode_has_its_own_folder_and_names_its_command(tmp_path):
     assert study_start("mpsbench study stability", alone).command == (
         "mpsbench study stability --quick"
     )
+
+
+def test_the_arrangement_effect_is_judged_against_the_two_runs_floors(monkeypatch):
+    from comparisons.studies import arrangement_effect as effect
+    from comparisons.studies.common import StudyRun
+
+    # (a)-(b) differences by count: resolved at 625 (0.05 > 2 x 0.0141), not at 2500.
+    differences = {625: 0.05, 2500: 0.01}
+    monkeypatch.setattr(
+        effect,
+        "ab_difference",
+        lambda a, b, ref, times: {t: differences[a] for t in times},
+    )
+    runs, rows, datasets = [], [], {}
+    for n in (625, 2500):
+        for arrangement, error in (("relaxed", 0.02), ("lattice", 0.04), ("jitter", 0.03)):
+            label = f"{arrangement} {n}"
+            runs.append(StudyRun(label, None, "mps", arrangement, n))
+            datasets[label] = n  # stands in for the run file: the monkeypatched pair reads it
+            for t in effect.ERROR_TIMES:
+                rows.append(
+                    {
+                        "variant": "",
+                        "arrangement": arrangement,
+                        "particles": n,
+                        "time": t,
+                        "rms_T_at_particles": error,
+                        "at_particles_floor_rms": 1e-3,
+                        "interpolation_floor_rms": 0.01,
+                    }
+                )
+    out = effect.effect_rows(runs, rows, datasets, None, ("",))
+    last = {r["particles"]: r for r in out if r["time"] == effect.ERROR_TIMES[-1]}
+    assert last[625]["difference_floor"] == pytest.approx(math.sqrt(2) * 0.01)
+    assert last[625]["resolved"] and not last[2500]["resolved"]
+    assert last[625]["error_ratio_ab"] == pytest.approx(0.5)
+    line = effect.answer_line(out)
+    assert "seed's method" in line and "resolved at N = 625" in line
