@@ -231,11 +231,33 @@ def convergence_verdict(variants: dict[str, Any], conv: dict[str, Any]) -> Verdi
 
 def pareto_verdict(n: dict[str, Any]) -> Verdict:
     """The wall time of the cheapest MPS series at the target error (FiPy's at its grid),
-    against the cheapest run of each grid solver at that error."""
+    against the cheapest run of each grid solver at that error; and the best MPS family's
+    wall time over FiPy's and projection's along their fronts at the errors both reach."""
     result = n["answer"]
     target = result["target"]
+    equal = list(n["equal_error"].values())
+    compared = []
+    for e in equal:
+        if e["kind"] == "measured":
+            low, high = f"{min(e['ratio']):.3g}x", f"{max(e['ratio']):.3g}x"
+            span = low if low == high else f"{low}-{high}"
+            errors = f"{e['errors'][0]:.1e}-{e['errors'][-1]:.1e}"
+            compared.append(f"{span} {e['b']}'s (errors {errors})")
+        else:
+            why = "no common error" if e["kind"] == "no overlap" else "no error-time curve"
+            compared.append(f"{e['b']}: {why}")
+    equal_clause = (
+        f"; along the fronts (interpolated, never extrapolated) {equal[0]['a']} needs "
+        + ", ".join(compared)
+        if equal
+        else ""
+    )
     if target is None:
-        return Verdict("not measured", "-", "the FiPy target run did not finish: no error to match")
+        return Verdict(
+            "not measured",
+            "-",
+            "the FiPy target run did not finish: no error to match" + equal_clause,
+        )
     error = result["target_error"]
     floor_text = (
         f"target: {error:.2e}, the RMS error of T of {target['run']} at t = "
@@ -273,7 +295,7 @@ def pareto_verdict(n: dict[str, Any]) -> Verdict:
             f"MPS: no series reaches {error:.2e} (best {format_number(best_error)})",
             floor_text,
             "MPS does not reach the grid solvers' error in these runs and has no order to "
-            "extrapolate from",
+            "extrapolate from" + equal_clause,
         )
     best = min(priced, key=lambda e: e["wall_time"])
     extrapolated = best["kind"] == "extrapolated"
@@ -307,7 +329,7 @@ def pareto_verdict(n: dict[str, Any]) -> Verdict:
         answer += " (extrapolated: no MPS run reaches it)"
     if unreached:
         answer += f"; no {', '.join(unreached)} run reaches it"
-    return Verdict(number, floor_text, answer)
+    return Verdict(number, floor_text, answer + equal_clause)
 
 
 def stability_verdict(n: dict[str, Any]) -> Verdict:

@@ -7,13 +7,17 @@ of runs no other run beats on both time and error. The study answers: what N
 and how much time does MPS need to match the error of FiPy at 200 x 200, and
 how does that compare with FiPy's own time? Where no MPS run reaches it, the
 answer is extrapolated from the fitted order and a fitted wall-time law
-(labelled as an extrapolation). The convergence study's runs and errors are its own
+(labelled as an extrapolation). It also prices the best preset's MPS runs (every
+arrangement together) against FiPy's and the projection solver's at equal error: the
+wall-time ratio along the two families' fronts, at the errors both reach, interpolated and
+never extrapolated (`equal_error_ratio`). The convergence study's runs and errors are its own
 (`comparisons.studies.convergence`), measured the same way.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -103,9 +107,118 @@ def pareto_front(times: Any, errors: Any) -> list[int]:
 
 def mps_error(row: dict[str, Any]) -> float:
     """An MPS row's error for the answer: at the particles (the lower-floor measure of the
-    same RMS of T) where the row has it, else the METHOD error on the reference's cells."""
+    same RMS of T) where the row has it, else the METHOD error on the reference's cells (a
+    grid run's only error: it has none at the particles)."""
     at = row.get("rms_T_at_particles", math.nan)
     return float(at) if at is not None and math.isfinite(at) else float(row["rms_T"])
+
+
+def error_time_front(
+    rows: list[dict[str, Any]], error_of: Callable[[dict[str, Any]], float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """A family's lower envelope: (errors, wall times) of its Pareto front (the fastest run
+    for each error level), in order of increasing time and so of decreasing error. Runs
+    without a finite, positive time and error are left out (they have no place on log axes)."""
+    t = np.array([r["wall_time"] for r in rows], dtype=np.float64)
+    e = np.array([error_of(r) for r in rows], dtype=np.float64)
+    usable = np.isfinite(t) & np.isfinite(e) & (t > 0.0) & (e > 0.0)
+    t, e = t[usable], e[usable]
+    front = pareto_front(t, e)
+    return e[front], t[front]
+
+
+def equal_error_ratio(
+    rows_a: list[dict[str, Any]],
+    rows_b: list[dict[str, Any]],
+    error_of: Callable[[dict[str, Any]], float],
+    error_floor: float = 0.0,
+) -> dict[str, Any]:
+    """Wall time of family a over family b at equal error, along each family's front.
+
+    Each front (`error_time_front`) is a curve of log(wall time) piecewise linear in
+    log(error) between its runs; the ratio is read at the low and high end of the errors
+    both fronts span, and at their geometric middle, never outside a front (no
+    extrapolation). Errors below `error_floor` are not resolved by the reference, so the
+    common range starts no lower. The result's "kind" is "measured" (with "errors",
+    "time_a", "time_b" and "ratio", one each per error), "no curve" (a front of fewer than
+    two runs: "no_curve" names "a" and/or "b") or "no overlap"; every result has each
+    front's error range ("range_a", "range_b": [lowest, highest], None without a run), its
+    number of runs ("front_a", "front_b") and the floor.
+    """
+    if not (math.isfinite(error_floor) and error_floor >= 0.0):
+        raise StudyError(f"error_floor: {error_floor!r}; must be a finite number >= 0")
+    fronts = {"a": error_time_front(rows_a, error_of), "b": error_time_front(rows_b, error_of)}
+    out: dict[str, Any] = {"error_floor": error_floor}
+    for key, (e, _) in fronts.items():
+        out[f"range_{key}"] = [float(e.min()), float(e.max())] if e.size else None
+        out[f"front_{key}"] = int(e.size)
+    short = [key for key, (e, _) in fronts.items() if e.size < 2]
+    if short:
+        return {"kind": "no curve", "no_curve": short, **out}
+    low = max(out["range_a"][0], out["range_b"][0], error_floor)
+    high = min(out["range_a"][1], out["range_b"][1])
+    if low > high:
+        return {"kind": "no overlap", **out}
+    errors = [low] if low == high else [low, math.sqrt(low * high), high]
+    log_e = np.log(errors)
+    times = {}
+    for key, (e, t) in fronts.items():
+        # np.interp wants increasing abscissae: the front's errors decrease along it.
+        times[key] = np.exp(np.interp(log_e, np.log(e[::-1]), np.log(t[::-1])))
+    return {
+        "kind": "measured",
+        "errors": errors,
+        "time_a": times["a"].tolist(),
+        "time_b": times["b"].tolist(),
+        "ratio": (times["a"] / times["b"]).tolist(),
+        **out,
+    }
+
+
+BEST_FAMILY = f"MPS ({conv.SERIES_VARIANT})"
+# The grid families the best MPS family is priced against at equal error, with their names.
+EQUAL_ERROR_SOLVERS = {"fipy": "FiPy", "projection": "projection"}
+
+
+def best_family(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The best preset's MPS runs of every arrangement together (one error-time family)."""
+    return [r for r in rows if r["solver"] == "mps" and r["variant"] == conv.SERIES_VARIANT]
+
+
+def equal_error(rows: list[dict[str, Any]], error_floor: float = 0.0) -> dict[str, Any]:
+    """`equal_error_ratio` of BEST_FAMILY against each of EQUAL_ERROR_SOLVERS (all its runs),
+    MPS errors at the particles where a run has them (`mps_error`), keyed by solver."""
+    best = best_family(rows)
+    out = {}
+    for solver, name in EQUAL_ERROR_SOLVERS.items():
+        grid = [r for r in rows if r["solver"] == solver and not r["variant"]]
+        ratio = equal_error_ratio(best, grid, mps_error, error_floor)
+        out[solver] = {"a": BEST_FAMILY, "b": name, **ratio}
+    return out
+
+
+def equal_error_text(entry: dict[str, Any]) -> str:
+    """One `equal_error` entry in words: "<a> / <b> <ratios at errors>" or why there is none."""
+    head = f"{entry['a']} / {entry['b']}"
+
+    def span(key: str) -> str:
+        r = entry[f"range_{key}"]
+        return "no run" if r is None else f"{r[0]:.2e} to {r[1]:.2e}"
+
+    if entry["kind"] == "measured":
+        at = ", ".join(f"{q:.3g}x at {e:.2e}" for q, e in zip(entry["ratio"], entry["errors"]))
+        return f"{head} {at}"
+    if entry["kind"] == "no curve":
+        counts = ", ".join(
+            f"{entry[key]} has {entry[f'front_{key}']} run(s) on its front"
+            for key in entry["no_curve"]
+        )
+        return f"{head}: no error-time curve ({counts}; a curve needs two)"
+    # The floor is named only where it is what leaves no common error.
+    ranges = [entry["range_a"], entry["range_b"]]
+    below_floor = entry["error_floor"] > min(r[1] for r in ranges) >= max(r[0] for r in ranges)
+    floor = f" above the resolved floor {entry['error_floor']:.1e}" if below_floor else ""
+    return f"{head}: no common error{floor} ({entry['a']} {span('a')}, {entry['b']} {span('b')})"
 
 
 def answer(rows: list[dict[str, Any]], fits: dict, target_row: dict[str, Any] | None) -> dict:
@@ -344,22 +457,27 @@ def run_study(settings: StudySettings) -> StudyResult:
         None,
     )
     result = answer(rows, data.orders, target_row)
+    reference_error = reference_error_at(data.reference_error, ANSWER_TIME)
+    # Below FLOOR_MARGIN x the converged reference's own error no error is resolved, so the
+    # equal-error comparison starts no lower.
+    resolvable = reference_error if math.isfinite(reference_error) else 0.0
+    equal = equal_error(rows, FLOOR_MARGIN * max(resolvable, 0.0))
     figure = figure_pareto(
         rows,
         front,
         out_dir / "fig_pareto.png",
         command,
         result.get("target_error"),
-        reference_error_at(data.reference_error, ANSWER_TIME),
+        reference_error,
     )
     table = write_csv(
         out_dir / "pareto_runs.csv", [{**r, "on_front": i in front} for i, r in enumerate(rows)]
     )
     front_table = write_csv(out_dir / "pareto_front.csv", [rows[i] for i in front])
     run_seconds = sum(r["wall_time"] for r in rows if math.isfinite(r["wall_time"]))
-    markdown = _markdown(rows, front, result, data, command, quick)
+    markdown = _markdown(rows, front, result, equal, data, command, quick)
     markdown += study.timing_note(run_seconds)
-    numbers = {"front": [rows[i]["run"] for i in front], "answer": result}
+    numbers = {"front": [rows[i]["run"] for i in front], "answer": result, "equal_error": equal}
     # The grid runs' times and errors, so that the report can set the MPS answer against
     # the cheapest run of each grid solver at the same error.
     numbers["grid_runs"] = [
@@ -370,10 +488,26 @@ def run_study(settings: StudySettings) -> StudyResult:
     return StudyResult("pareto", markdown, [figure], [table, front_table], numbers)
 
 
-def _answer_lines(result: dict) -> list[str]:
+def _equal_error_line(equal: dict[str, Any]) -> str:
+    """The answer's line on the wall-time ratio at equal error (`equal_error`)."""
+    return (
+        "- Wall time at equal error, measured here (each family's Pareto front, log time "
+        "piecewise linear in log error between its runs, read at the low and high end and the "
+        f"geometric middle of the errors both fronts span, never beyond a front; {BEST_FAMILY}: "
+        "its runs of every arrangement, errors at the particles; a grid solver: all its "
+        "grids, errors on the reference's cells): "
+        + "; ".join(equal_error_text(e) for e in equal.values())
+        + "."
+    )
+
+
+def _answer_lines(result: dict, equal: dict[str, Any]) -> list[str]:
     target = result["target"]
     if target is None:
-        return [f"- FiPy {FIPY_GRID} x {FIPY_GRID} did not finish: no target error to match."]
+        return [
+            f"- FiPy {FIPY_GRID} x {FIPY_GRID} did not finish: no target error to match.",
+            _equal_error_line(equal),
+        ]
     lines = [
         f"- Target: FiPy at {FIPY_GRID} x {FIPY_GRID} has RMS error {target['rms_T']:.2e} at "
         f"t = {ANSWER_TIME:g} against the converged reference and took "
@@ -408,6 +542,7 @@ def _answer_lines(result: dict) -> list[str]:
                 f"- {entry['name']}: not reached (best {entry['best_error']:.2e}); "
                 f"{entry['reason']}."
             )
+    lines.append(_equal_error_line(equal))
     return lines
 
 
@@ -415,6 +550,7 @@ def _markdown(
     rows: list[dict[str, Any]],
     front: list[int],
     result: dict,
+    equal: dict[str, Any],
     data: conv.ConvergenceData,
     command: str,
     quick: bool,
@@ -437,7 +573,7 @@ def _markdown(
             "PPE source option has no variant to compare.",
             "",
         ]
-    lines += ["**How much MPS to match FiPy at 200 x 200?**", "", *_answer_lines(result), ""]
+    lines += ["**How much MPS to match FiPy at 200 x 200?**", "", *_answer_lines(result, equal), ""]
     lines += [
         "Pareto front (no other run is both faster and more accurate):",
         "",

@@ -138,6 +138,22 @@ def _pareto_numbers():
             "target_resolved": True,
         },
         "grid_runs": grid_runs,
+        "equal_error": {
+            "fipy": {
+                "a": "MPS (best)",
+                "b": "FiPy",
+                "kind": "measured",
+                "errors": [6.07e-4, 1.07e-3, 1.9e-3],
+                "ratio": [41.2, 23.5, 12.8],
+            },
+            "projection": {
+                "a": "MPS (best)",
+                "b": "projection",
+                "kind": "no overlap",
+                "range_a": [6.07e-4, 3.1e-2],
+                "range_b": [2.63e-5, 5.98e-4],
+            },
+        },
     }
 
 
@@ -337,6 +353,10 @@ def test_the_verdict_table_has_the_seven_questions_in_order_with_their_links():
     assert "pypde: no run reaches it (best 3.26e-04)" in cost_row[1]
     assert "target: 1.29e-04, the RMS error of T of fipy 200 at t = 0.005" in cost_row[2]
     assert cost_row[3].startswith("At equal error MPS needs 6.44e+03x projection's, 537x fipy's")
+    assert cost_row[3].endswith(
+        "; along the fronts (interpolated, never extrapolated) MPS (best) needs 12.8x-41.2x "
+        "FiPy's (errors 6.1e-04-1.9e-03), projection: no common error"
+    )
     assert (
         "7 stress runs: within tolerance 2, completed, outside tolerance 1, drifting 1"
         in (break_row[1])
