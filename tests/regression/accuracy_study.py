@@ -4,9 +4,9 @@
 levels (50, 100, 200; `reference.converged`), at the seed's two times:
 - the at-particles RMS error of T (`comparisons.studies.measures.at_particle_errors`: the
   reference sampled at every fluid particle) of the seed's method from the lattice at
-  N = 2500 and of the best variant (corrected gradient + Fickian shifting, the
-  convergence study's series variant) from the jittered lattice at N = 625 and 2500;
-- the observed order of the best variant from N = 625 to 2500 (`fit_order` against l0);
+  N = 2500 and of the best preset (`--method best`, mps.presets; the convergence study's
+  series variant) from the jittered lattice at N = 625 and 2500;
+- the observed order of the best preset from N = 625 to 2500 (`fit_order` against l0);
 - the RMS error of T on the cells of the projection and FiPy references at 50 x 50
   (`grid_error`).
 

@@ -179,9 +179,7 @@ def _spec(arrangement: str, **options) -> store.RunSpec:
     return store.RunSpec("mps", scene, {"particles": 16, "arrangement": arrangement, **options})
 
 
-def test_a_relaxed_arrangement_is_in_the_keys_of_the_runs_that_start_from_it(
-    tmp_path, monkeypatch
-):
+def test_a_relaxed_arrangement_is_in_the_keys_of_the_runs_that_start_from_it(tmp_path, monkeypatch):
     monkeypatch.setenv("MPSBENCH_CACHE", str(tmp_path))
     relaxed, lattice = _spec("relaxed"), _spec("lattice")
     missing = store.run_key(relaxed), store.run_key(lattice)
