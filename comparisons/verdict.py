@@ -23,15 +23,7 @@ from comparisons.studies.heavy_layer_numbers import (
 )
 from comparisons.studies.measures import FLOOR_MARGIN
 from comparisons.studies.method_variants import DEFAULT_NAME
-from comparisons.studies.stability import (
-    DRIFTING,
-    FAILED,
-    OUTCOMES,
-    OUTSIDE,
-    STOPPED,
-    WITHIN,
-    outcome_category,
-)
+from comparisons.studies.stability import OUTCOMES, STOPPED, outcome_category
 
 NOT_RUN = "not run in this report"
 # An observed order counts as convergence when it is above zero by this many standard
@@ -311,8 +303,8 @@ def pareto_verdict(n: dict[str, Any]) -> Verdict:
 
 
 def stability_verdict(n: dict[str, Any]) -> Verdict:
-    """The stress runs' outcomes, counted per outcome (stopped ones per cause), and the
-    absolute tolerance that separates the first two."""
+    """The stress runs' outcomes, counted per outcome (stopped ones per cause), the
+    absolute tolerance that separates the first two, and the study's answer per count."""
     outcomes = list(n["outcomes"].values())
     tolerance = n["tolerance"]
     counts = {o: sum(1 for x in outcomes if outcome_category(x) == o) for o in OUTCOMES}
@@ -333,17 +325,9 @@ def stability_verdict(n: dict[str, Any]) -> Verdict:
         if math.isfinite(tolerance)
         else f"tolerance not measured: {n['tolerance_run']} did not finish"
     )
-    problems = n.get("file_problems") or {}
-    finished = counts[WITHIN] + counts[OUTSIDE] + counts[DRIFTING]
-    answer = (
-        f"{counts[STOPPED] + counts[FAILED]} of {len(outcomes)} runs did not finish; of the "
-        f"{finished} that did, {counts[WITHIN]} are within tolerance; "
-        + (
-            "no run file holds a NaN or a particle outside the box"
-            if not problems
-            else f"{len(problems)} run files hold a NaN or a particle outside the box"
-        )
-    )
+    # The study's own line: it names the counts each statement holds at and labels a
+    # sweep value whose outcome differs between them "not converged".
+    answer = n["answer"]
     return Verdict(number, floor_text, answer)
 
 

@@ -3,7 +3,10 @@
 Sweeps, each one change from the default MPS run on `hot_blob`: the Courant
 number, Ra, Pr, the initial disorder (jitter amplitude), the MPS method variants
 (those mps.options accepts; comparisons.studies.method_variants), and in the full
-set a long `benard` run to t = 1. Each run's outcome is one of
+set a long `benard` run to t = 1 and a Courant sweep of the best preset (mps.presets)
+from the lattice and the jittered lattice. Every sweep runs at two particle counts, and
+each sweep value's outcome is compared between them: where the outcomes differ the value
+is labelled "not converged" (`resolution_agreement`). Each run's outcome is one of
 
 - "within tolerance": ran to its end, no drift, RMS error of T at most the tolerance;
 - "completed, outside tolerance": ran to its end, no drift, error above the tolerance;
@@ -35,9 +38,11 @@ from typing import Any
 import numpy as np
 import xarray as xr
 from matplotlib.lines import Line2D
+from matplotlib.ticker import NullFormatter
 
 from comparisons.plots import new_figure, save_figure
 from comparisons.studies.common import (
+    ARRANGEMENT_NAMES,
     FULL_LEVELS,
     OUTPUT_STEP,
     QUICK_LEVELS,
@@ -57,7 +62,7 @@ from comparisons.studies.common import (
 )
 from comparisons.studies.failures import failure_details, failure_record
 from comparisons.studies.measures import ERROR_TIMES, METHOD, grid_error, particle_errors
-from comparisons.studies.method_variants import variants_named
+from comparisons.studies.method_variants import BEST, variants_named
 from mps.io import KIND_FLUID, read_run, scene_of
 from mps.scene import Scene, load_scene
 from reference.converged import load_converged_reference
@@ -91,13 +96,27 @@ BOX_SLACK = 1e-12
 UNDEFINED_AT_START = ("dt", "ppe_residual", "ppe_iterations")
 
 
+# The sweeps in the order the report shows them.
+COURANT_BEST = "courant best"
+SWEEPS = ("courant", COURANT_BEST, "Ra", "Pr", "jitter", "variant", "long")
+# The best preset's Courant sweep starts from these arrangements (the convergence study's
+# best-preset series runs from both, so their Courant 0.2 runs are shared with it).
+COURANT_BEST_ARRANGEMENTS = ("lattice", "jitter")
+NOT_CONVERGED = "not converged"
+# "The same error" when choosing a Courant number: within this fraction of the error at the
+# sweep's smallest Courant number. A stated criterion of the Courant sweep, not a measurement;
+# the same band says when the error "stays flat" from the largest Courant number to the smallest.
+SAME_ERROR = 0.10
+
+
 @dataclass(frozen=True)
 class StressRun:
     run: StudyRun
-    sweep: str  # "courant", "Ra", "Pr", "jitter", "variant", "long"
+    sweep: str  # one of SWEEPS
     value: float
     reference: StudyRun | None  # a grid run of the same scene; None: the converged one
     settles: bool = False  # kinetic energy expected to settle (energy-drift rule applies)
+    series: str = ""  # the arrangement within a sweep that runs from several ("courant best")
 
 
 @dataclass(frozen=True)
@@ -112,15 +131,21 @@ class StabilityPlan:
     long_run: bool
     # MPS method variants by name, run as their own sweep; None: every available one.
     method_variants: tuple[str, ...] | None = None
+    # The best preset's Courant sweep and the counts it runs at; (): not run.
+    courant_best: tuple[float, ...] = ()
+    courant_best_counts: tuple[int, ...] = ()
 
 
 def plan(quick: bool) -> StabilityPlan:
     if quick:
+        # Pr 1e4 at N = 2,500 took 158 s, longer than the rest of the quick runs at that
+        # count together (about 110 s; Pr 100: 12.9 s; reports/full/stability.md), so the
+        # quick Pr sweep ends at Pr 100; the full set runs up to 1e4.
         return StabilityPlan(
-            counts=(625,),
+            counts=(625, 2500),
             courant=(0.05, 0.2, 0.5, 1.0),
             ra=(1e3, 1e6),
-            pr=(0.71, 1e4),
+            pr=(0.71, 100.0),
             jitter=(0.0, 0.1, 0.3),
             ra_end_time=0.0025,
             reference_grid=100,
@@ -136,6 +161,8 @@ def plan(quick: bool) -> StabilityPlan:
         ra_end_time=0.0025,
         reference_grid=200,
         long_run=True,
+        courant_best=(0.05, 0.1, 0.2, 0.4, 0.8),
+        courant_best_counts=(2500, 10000),
     )
 
 
@@ -162,10 +189,8 @@ def stress_runs(p: StabilityPlan) -> list[StressRun]:
             run = _mps(base, n, "lattice", v.name, dict(v.changes))
             out.append(StressRun(run, "variant", float(i), None))
         for c in p.courant:
-            changes = {} if c == 0.2 else {"courant": c}
-            out.append(
-                StressRun(_mps(base, n, "lattice", f"courant {c:g}", changes), "courant", c, None)
-            )
+            run = _mps(base, n, "lattice", f"courant {c:g}", {"courant": c})
+            out.append(StressRun(run, "courant", c, None))
         for a in p.jitter:
             arrangement = "lattice" if a == 0.0 else "jitter"
             changes = {"jitter_amplitude": a} if a not in (0.0, 0.1) else {}
@@ -179,11 +204,18 @@ def stress_runs(p: StabilityPlan) -> list[StressRun]:
             scene = variant_scene(base, Pr=pr)
             ref = _reference(scene, p.reference_grid, f"Pr {pr:g}")
             out.append(StressRun(_mps(scene, n, "lattice", f"Pr {pr:g}", {}), "Pr", pr, ref))
-    if p.long_run:
-        scene = benard_long()
-        ref = _reference(scene, 100, "benard t=1")
-        run = _mps(scene, 2500, "lattice", "benard t=1", {})
-        out.append(StressRun(run, "long", 1.0, ref, settles=True))
+        if p.long_run:
+            scene = benard_long()
+            ref = _reference(scene, 100, "benard t=1")
+            run = _mps(scene, n, "lattice", "benard t=1", {})
+            out.append(StressRun(run, "long", 1.0, ref, settles=True))
+    for n in p.courant_best_counts:
+        for arrangement in COURANT_BEST_ARRANGEMENTS:
+            series = ARRANGEMENT_NAMES[arrangement]
+            for c in p.courant_best:
+                changes = {**BEST.changes, "courant": c}
+                run = _mps(base, n, arrangement, f"{BEST.name} {series} courant {c:g}", changes)
+                out.append(StressRun(run, COURANT_BEST, c, None, series=series))
     return out
 
 
@@ -284,6 +316,200 @@ def failed_outcome(details: dict[str, Any]) -> str:
     return f"{STOPPED}: {details.get('cause') or 'safety check'}"
 
 
+# --------------------------------------------------------------------------- resolution
+
+
+def counts_text(counts: list[int]) -> str:
+    """Particle counts as "625 and 2,500" (or "625, 2,500 and 10,000")."""
+    names = [f"{n:,}" for n in counts]
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+
+
+def resolution_agreement(outcomes: dict[int, str]) -> str:
+    """Whether one sweep value has the same outcome at every count it ran at."""
+    counts = sorted(outcomes)
+    if len(counts) < 2:
+        return f"one count only (N = {counts_text(counts)}): resolution not checked"
+    if len({outcomes[n] for n in counts}) == 1:
+        return f"same outcome at N = {counts_text(counts)}"
+    return f"{NOT_CONVERGED}: " + ", ".join(f"{outcomes[n]} at N = {n:,}" for n in counts)
+
+
+def sweep_value_key(row: dict[str, Any]) -> tuple[str, str, float]:
+    """The sweep value a run belongs to: its runs at different counts share it."""
+    return (row["sweep"], row.get("series", ""), float(row["value"]))
+
+
+def sweep_value_label(row: dict[str, Any]) -> str:
+    """A sweep value by name ("courant 0.05", "variant shifting fickian")."""
+    value = row["tag"] if row["sweep"] == "variant" else f"{row['value']:g}"
+    series = row.get("series", "")
+    return f"{row['sweep']} {value}" + (f" from {series}" if series else "")
+
+
+def add_agreement(rows: list[dict[str, Any]]) -> dict[str, str]:
+    """Each row's `resolution_agreement` (that of its sweep value, in every row of the value);
+    returns the agreement by sweep value label, in the order the values first appear."""
+    groups: dict[tuple[str, str, float], list[dict[str, Any]]] = {}
+    for row in rows:
+        groups.setdefault(sweep_value_key(row), []).append(row)
+    agreement = {}
+    for group in groups.values():
+        text = resolution_agreement({r["particles"]: r["outcome"] for r in group})
+        for row in group:
+            row["resolution_agreement"] = text
+        agreement[sweep_value_label(group[0])] = text
+    return agreement
+
+
+def _finished(row: dict[str, Any]) -> bool:
+    return outcome_category(row["outcome"]) in (WITHIN, OUTSIDE, DRIFTING)
+
+
+def stability_answer(rows: list[dict[str, Any]]) -> str:
+    """The study's answer in one line: per count, how many runs did not finish and how many
+    of the others are within tolerance; the sweep values whose outcome differs between the
+    counts (not converged); the files with problems; and the best preset's Courant limit."""
+    one_change = [r for r in rows if r["sweep"] != COURANT_BEST]
+    counts = sorted({r["particles"] for r in one_change})
+    parts = []
+    for n in counts:
+        at = [r for r in one_change if r["particles"] == n]
+        finished = [r for r in at if _finished(r)]
+        within = sum(1 for r in finished if r["outcome"] == WITHIN)
+        parts.append(
+            f"at N = {n:,}, {len(at) - len(finished)} of {len(at)} runs did not finish and "
+            f"{within} of the {len(finished)} that did are within tolerance"
+        )
+    by_value: dict[tuple[str, str, float], dict[int, str]] = {}
+    labels: dict[tuple[str, str, float], str] = {}
+    for r in one_change:
+        by_value.setdefault(sweep_value_key(r), {})[r["particles"]] = r["outcome"]
+        labels[sweep_value_key(r)] = sweep_value_label(r)
+    checked = [k for k, outcomes in by_value.items() if len(outcomes) > 1]
+    differ = [labels[k] for k in checked if len(set(by_value[k].values())) > 1]
+    if differ:
+        parts.append(
+            f"{NOT_CONVERGED} (outcome differs between N = {counts_text(counts)}) for "
+            f"{len(differ)} of {len(checked)} sweep values: " + ", ".join(differ)
+        )
+    elif checked:
+        parts.append(
+            f"all {len(checked)} sweep values have the same outcome at N = {counts_text(counts)}"
+        )
+    problems = sum(1 for r in rows if r.get("file_problems", "none") != "none")
+    parts.append(
+        "no run file holds a NaN or a particle outside the box"
+        if not problems
+        else f"{problems} run files hold a NaN or a particle outside the box"
+    )
+    best = [r for r in rows if r["sweep"] == COURANT_BEST]
+    if best:
+        parts.append(same_error_courant_text(best))
+    return "; ".join(parts)
+
+
+# --------------------------------------------------------------------------- Courant sweep
+
+
+def completed_errors(rows: list[dict[str, Any]]) -> dict[float, float]:
+    """The end error by Courant number of the runs that ran to their end."""
+    return {
+        float(r["value"]): float(r["error"])
+        for r in rows
+        if _finished(r) and isinstance(r.get("error"), (int, float)) and math.isfinite(r["error"])
+    }
+
+
+def courant_trend(errors: dict[float, float]) -> str | None:
+    """How the error goes from the largest Courant number to the smallest (of the runs
+    that completed): "falls", "stays flat" (within SAME_ERROR) or "rises"; None with fewer
+    than two completed runs."""
+    if len(errors) < 2:
+        return None
+    ratio = errors[min(errors)] / errors[max(errors)]
+    if abs(ratio - 1.0) <= SAME_ERROR:
+        return "stays flat"
+    return "falls" if ratio < 1.0 else "rises"
+
+
+def same_error_courant(by_count: dict[int, list[dict[str, Any]]]) -> float | None:
+    """The largest Courant number whose error is within SAME_ERROR of the smallest Courant
+    number's at every count; None when the smallest did not complete at some count."""
+    smallest = min(float(r["value"]) for rows in by_count.values() for r in rows)
+    errors = [completed_errors(rows) for rows in by_count.values()]
+    if any(smallest not in e for e in errors):
+        return None
+    values = sorted({c for e in errors for c in e}, reverse=True)
+    for c in values:
+        if all(c in e and abs(e[c] / e[smallest] - 1.0) <= SAME_ERROR for e in errors):
+            return c
+    return smallest
+
+
+def _series_rows(rows: list[dict[str, Any]]) -> dict[str, dict[int, list[dict[str, Any]]]]:
+    """Rows of the Courant sweep by arrangement, then count."""
+    out: dict[str, dict[int, list[dict[str, Any]]]] = {}
+    for r in rows:
+        out.setdefault(r["series"], {}).setdefault(r["particles"], []).append(r)
+    return out
+
+
+def courant_trend_text(rows: list[dict[str, Any]]) -> str:
+    """For each arrangement of the Courant sweep: whether the error falls, stays flat or
+    rises from the largest Courant number to the smallest at each count, with the errors;
+    "not converged" where the counts disagree."""
+    values = sorted({float(r["value"]) for r in rows})
+    parts = []
+    for series, by_count in _series_rows(rows).items():
+        words, details = {}, []
+        for n, runs in sorted(by_count.items()):
+            errors = completed_errors(runs)
+            words[n] = courant_trend(errors) or "not measured (fewer than two completed runs)"
+            detail = f"N = {n:,}: " + (
+                f"{errors[max(errors)]:.2e} at {max(errors):g} -> "
+                f"{errors[min(errors)]:.2e} at {min(errors):g}"
+                if len(errors) >= 2
+                else "-"
+            )
+            unfinished = [r for r in runs if not _finished(r)]
+            if unfinished:
+                detail += ", not finished: " + ", ".join(
+                    f"{r['value']:g} ({r['outcome']})" for r in unfinished
+                )
+            details.append(detail)
+        counts = sorted(words)
+        if len(set(words.values())) == 1:
+            said = f"{words[counts[0]]} at N = {counts_text(counts)}"
+        else:
+            said = f"{NOT_CONVERGED}: " + ", ".join(f"{words[n]} at N = {n:,}" for n in counts)
+        parts.append(f"{series}: {said} ({'; '.join(details)})")
+    return (
+        f"Error of the {BEST.name} preset as the Courant number goes from {max(values):g} to "
+        f"{min(values):g}: " + "; ".join(parts) + "."
+    )
+
+
+def same_error_courant_text(rows: list[dict[str, Any]]) -> str:
+    """The largest Courant number of the best preset whose error is within SAME_ERROR of the
+    smallest Courant number's at every count, for each arrangement."""
+    smallest = min(float(r["value"]) for r in rows)
+    counts = sorted({r["particles"] for r in rows})
+    cells = []
+    for series, by_count in _series_rows(rows).items():
+        c = same_error_courant(by_count)
+        cells.append(
+            f"{c:g} from {series}"
+            if c is not None
+            else f"not measured from {series} (Courant {smallest:g} did not finish at every count)"
+        )
+    return (
+        f"largest Courant number of the {BEST.name} preset whose error is within "
+        f"{SAME_ERROR:.0%} of Courant {smallest:g}'s at N = {counts_text(counts)}: "
+        + ", ".join(cells)
+    )
+
+
 # --------------------------------------------------------------------------- the study
 
 
@@ -320,9 +546,11 @@ def run_study(settings: StudySettings) -> StudyResult:
             "particles": s.run.particles,
             "scene": s.run.spec.scene_name,
             "tag": s.run.variant,
+            "series": s.series,
         }
         if s.run.label in failed:
             record = failure_record(path)
+            row["error"] = math.nan  # no end state to measure
             row.update(failure_details(record))
             row["outcome"] = failed_outcome(row)
             row["wall_time"] = record.get("wall_time")
@@ -362,6 +590,7 @@ def run_study(settings: StudySettings) -> StudyResult:
                 row["energy_growth"],
                 row["settles"],
             )
+    agreement = add_agreement(rows)
     figure = figure_maps(rows, out_dir / "fig_stability_maps.png", command)
     table = write_csv(out_dir / "stability_runs.csv", rows)
     run_seconds = sum(
@@ -373,29 +602,40 @@ def run_study(settings: StudySettings) -> StudyResult:
         "tolerance": tolerance,
         "tolerance_run": tolerance_run.label,
         "outcomes": {r["run"]: r["outcome"] for r in rows},
+        "agreement": agreement,
+        "answer": stability_answer(rows),
         "file_problems": {
             r["run"]: r["file_problems"] for r in rows if r.get("file_problems", "none") != "none"
         },
     }
+    best = [r for r in rows if r["sweep"] == COURANT_BEST]
+    if best:
+        numbers["courant_best"] = courant_trend_text(best)
     return StudyResult("stability", markdown, [figure], [table], numbers)
 
 
 def figure_maps(rows: list[dict[str, Any]], out: Path, command: str) -> Path:
-    sweeps = [
-        s
-        for s in ("courant", "Ra", "Pr", "jitter", "variant", "long")
-        if any(r["sweep"] == s for r in rows)
-    ]
-    counts = sorted({r["particles"] for r in rows})
+    """One panel per sweep, one row of squares per count (and arrangement, where a sweep runs
+    from several); a dotted red line joins a value's counts where their outcomes differ."""
+    sweeps = [s for s in SWEEPS if any(r["sweep"] == s for r in rows)]
+    panel_rows = {
+        sweep: sorted(
+            {(r.get("series", ""), r["particles"]) for r in rows if r["sweep"] == sweep},
+            key=lambda key: (key[0], key[1]),
+        )
+        for sweep in sweeps
+    }
+    most = max((len(v) for v in panel_rows.values()), default=1)
     fig, axes = new_figure(
         1,
         len(sweeps),
-        figsize=(3.2 * len(sweeps) + 1.5, 1.2 + 0.9 * len(counts)),
+        figsize=(3.2 * len(sweeps) + 1.5, 1.4 + 0.9 * most),
         constrained_layout=True,
         squeeze=False,
     )
     labels = {
         "courant": "Courant number (nondimensional)",
+        COURANT_BEST: f"Courant number, {BEST.name} preset (nondimensional)",
         "Ra": "Ra (nondimensional)",
         "Pr": "Pr (nondimensional)",
         "jitter": "jitter amplitude / l0 (nondimensional)",
@@ -404,14 +644,29 @@ def figure_maps(rows: list[dict[str, Any]], out: Path, command: str) -> Path:
     }
     for ax, sweep in zip(axes[0], sweeps):
         chosen = [r for r in rows if r["sweep"] == sweep]
+        place = {key: i for i, key in enumerate(panel_rows[sweep])}
+
+        def y_of(r: dict[str, Any], place: dict = place) -> int:
+            return place[(r.get("series", ""), r["particles"])]
+
+        groups: dict[tuple[str, str, float], list[dict[str, Any]]] = {}
+        for r in chosen:
+            groups.setdefault(sweep_value_key(r), []).append(r)
+        for group in groups.values():
+            if len({r["outcome"] for r in group}) > 1:
+                ys = [y_of(r) for r in group]
+                ax.plot(
+                    [group[0]["value"]] * 2, [min(ys), max(ys)], ls=":", color="tab:red", zorder=0
+                )
         for r in chosen:
             ax.scatter(
                 r["value"],
-                counts.index(r["particles"]),
+                y_of(r),
                 s=120,
                 marker="s",
                 color=OUTCOME_COLOURS[outcome_category(r["outcome"])],
                 edgecolors="k",
+                zorder=2,
             )
             text = format_number(r.get("error"), ".1e", missing="")
             if outcome_category(r["outcome"]) == STOPPED:
@@ -419,14 +674,18 @@ def figure_maps(rows: list[dict[str, Any]], out: Path, command: str) -> Path:
             if text:
                 ax.annotate(
                     text,
-                    (r["value"], counts.index(r["particles"])),
+                    (r["value"], y_of(r)),
                     fontsize=6,
                     xytext=(0, 9),
                     textcoords="offset points",
                     ha="center",
                 )
-        if sweep in ("Ra", "Pr", "courant"):
+        if sweep in ("Ra", "Pr", "courant", COURANT_BEST):
             ax.set_xscale("log")
+        if sweep in ("courant", COURANT_BEST):  # values within about a decade: name each
+            values = sorted({r["value"] for r in chosen})
+            ax.set_xticks(values, [f"{v:g}" for v in values], fontsize=7)
+            ax.xaxis.set_minor_formatter(NullFormatter())
         if sweep == "variant":
             names = {r["value"]: r["tag"] for r in chosen}
             ax.set_xticks(
@@ -437,19 +696,26 @@ def figure_maps(rows: list[dict[str, Any]], out: Path, command: str) -> Path:
                 fontsize=7,
             )
             ax.set_xlim(min(names) - 0.5, max(names) + 0.5)
-        ax.set_yticks(range(len(counts)))
-        ax.set_yticklabels([f"N={n}" for n in counts])
-        ax.set_ylim(-0.7, len(counts) - 0.3)
+        ax.set_yticks(range(len(place)))
+        ax.set_yticklabels(
+            [f"{series} N={n}" if series else f"N={n}" for series, n in panel_rows[sweep]],
+            fontsize=7,
+        )
+        ax.set_ylim(-0.7, len(place) - 0.3)
         ax.set_xlabel(labels[sweep], fontsize=8)
         ax.set_title(sweep, fontsize=9)
     handles = [
         Line2D([], [], marker="s", ls="", color=c, markeredgecolor="k", label=o)
         for o, c in OUTCOME_COLOURS.items()
     ]
-    fig.legend(handles=handles, loc="outside lower center", ncol=len(OUTCOMES), fontsize=7)
+    handles.append(
+        Line2D([], [], ls=":", color="tab:red", label=f"outcome differs: {NOT_CONVERGED}")
+    )
+    fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=7)
     caption = (
-        "Stability maps: outcome of each run (RMS error of T at its end, or the time it was "
-        "stopped, above)."
+        "Stability maps: outcome of each run at each particle count (RMS error of T at its "
+        "end, or the time it was stopped, above); a dotted red line joins the counts of a "
+        "sweep value whose outcomes differ (not converged)."
     )
     return save_figure(fig, out, caption, command)
 
@@ -470,7 +736,8 @@ def _markdown(
     lines = [
         "## Stability stress tests",
         "",
-        "Each run is the default MPS run on hot_blob (lattice, Courant 0.2) with one change. "
+        "Each run is the default MPS run on hot_blob (lattice, Courant 0.2) with one change, "
+        f"at N = {counts_text(list(p.counts))}. "
         f"Ra runs end at t = {p.ra_end_time:g}; the references of Ra and Pr runs are projection "
         f"runs of the same scene on {p.reference_grid} x {p.reference_grid} cells, the others "
         "use the grid-converged reference. Rules:",
@@ -485,13 +752,20 @@ def _markdown(
         "collapsed time step) stopped it; reason, step and time below.",
         "",
         "Density drift is the last-quarter / second-quarter ratio ('-': fewer than 8 "
-        "diagnostic samples).",
+        "diagnostic samples). Resolution agreement: whether the sweep value has the same "
+        f"outcome at every count it ran at ('{NOT_CONVERGED}' where the outcomes differ).",
         "",
-        "| run | outcome | RMS error | against | density drift | wall s | stopped: reason, step, t"
-        " |",
-        "|---|---|---|---|---|---|---|",
+        f"**Answer:** {stability_answer(rows)}.",
+        "",
+        "| run | outcome | resolution agreement | RMS error | against | density drift | wall s "
+        "| stopped: reason, step, t |",
+        "|---|---|---|---|---|---|---|---|",
     ]
-    for r in rows:
+    first = {}
+    for i, r in enumerate(rows):
+        first.setdefault(sweep_value_key(r), i)
+    in_pairs = sorted(rows, key=lambda r: (first[sweep_value_key(r)], r["particles"]))
+    for r in in_pairs:
         err_s = format_number(r.get("error"))
         drift = r.get("density_drift")
         drift_s = f"{drift:.2f}" if isinstance(drift, float) else "-"
@@ -501,9 +775,12 @@ def _markdown(
         if outcome_category(r["outcome"]) in (STOPPED, FAILED):
             stop = f"{r['reason']}, step {r.get('step')}, t = {r.get('stop_time')}"
         lines.append(
-            f"| {r['run']} | {r['outcome']} | {err_s} | {r.get('error_against', '-')} | "
-            f"{drift_s} | {wall_s} | {stop} |"
+            f"| {r['run']} | {r['outcome']} | {r.get('resolution_agreement', '-')} | {err_s} | "
+            f"{r.get('error_against', '-')} | {drift_s} | {wall_s} | {stop} |"
         )
+    best = [r for r in rows if r["sweep"] == COURANT_BEST]
+    if best:
+        lines += ["", *_courant_best_lines(best)]
     bad = [r for r in rows if r.get("file_problems", "none") != "none"]
     checked = sum(1 for r in rows if "file_problems" in r)
     lines += [""]
@@ -524,3 +801,32 @@ def _markdown(
         {"Stability maps": "fig_stability_maps.png"}, ["stability_runs.csv"], command
     )
     return "\n".join(lines)
+
+
+def _courant_best_lines(rows: list[dict[str, Any]]) -> list[str]:
+    """The best preset's Courant sweep: error and wall time of each run by Courant number,
+    count and arrangement, and what the errors say."""
+    columns = sorted({(r["particles"], r["series"]) for r in rows})
+    cell = {(r["particles"], r["series"], float(r["value"])): r for r in rows}
+    lines = [
+        f"**Courant sweep of the {BEST.name} preset** ({BEST.changes_text}), RMS error of T "
+        f"at t = {ERROR_TIMES[-1]:g} against the converged reference, and wall time:",
+        "",
+        "| Courant | " + " | ".join(f"N = {n:,} {series}" for n, series in columns) + " |",
+        "|---" * (len(columns) + 1) + "|",
+    ]
+    for c in sorted({float(r["value"]) for r in rows}, reverse=True):
+        cells = []
+        for n, series in columns:
+            r = cell.get((n, series, c))
+            if r is None:
+                cells.append("-")
+                continue
+            wall = r.get("wall_time")
+            wall_s = f"{wall:.1f} s" if isinstance(wall, (int, float)) else "- s"
+            shown = format_number(r.get("error")) if _finished(r) else r["outcome"]
+            cells.append(f"{shown}, {wall_s}")
+        lines.append(f"| {c:g} | " + " | ".join(cells) + " |")
+    limit = same_error_courant_text(rows)
+    lines += ["", courant_trend_text(rows), "", limit[0].upper() + limit[1:] + "."]
+    return lines

@@ -156,6 +156,9 @@ def _stability_numbers():
         "tolerance_run": "fipy 50",
         "outcomes": outcomes,
         "file_problems": {},
+        "answer": "at N = 625, 3 of 4 runs did not finish and 0 of the 1 that did are within "
+        "tolerance; at N = 2,500, 0 of 3 runs did not finish and 2 of the 3 that did are within "
+        "tolerance; no run file holds a NaN or a particle outside the box",
     }
 
 
@@ -343,7 +346,7 @@ def test_the_verdict_table_has_the_seven_questions_in_order_with_their_links():
     )
     assert "stopped: dt_collapse 1, stopped: left_box 2, failed 0" in break_row[1]
     assert "tolerance 2.50e-03: the RMS error of T of fipy 50" in break_row[2]
-    assert break_row[3].startswith("3 of 7 runs did not finish")
+    assert break_row[3].startswith("at N = 625, 3 of 4 runs did not finish")
     assert (
         "gradient corrected + shifting fickian: closest (a)-(b) and the highest" in (variant_row[3])
     )
