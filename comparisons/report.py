@@ -160,21 +160,8 @@ def study_answers(sections: list[StudyResult]) -> str:
             + " (figure and tables on [pareto.md](pareto.md))."
         )
     stab = by_name.get("stability", {})
-    if stab.get("outcomes"):
-        counts: dict[str, int] = {}
-        for outcome in stab["outcomes"].values():
-            counts[outcome] = counts.get(outcome, 0) + 1
-        summary = ", ".join(f"{v} {k}" for k, v in sorted(counts.items()))
-        lines.append(
-            f"- **Where does it break?** Of {len(stab['outcomes'])} stress runs: {summary}; "
-            "no run file holds a NaN or a particle outside the box"
-            + (
-                " (except: " + ", ".join(stab["file_problems"]) + ")"
-                if stab["file_problems"]
-                else ""
-            )
-            + "."
-        )
+    if stab.get("answer"):
+        lines.append(f"- **Where does it break?** {stab['answer']}")
     lines += [
         line for line in by_name.get("variants", {}).get("answers", []) if line.startswith("- ")
     ]

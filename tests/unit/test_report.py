@@ -465,7 +465,7 @@ def test_the_report_writes_one_page_per_study_and_links_each(tmp_path):
     answers = (tmp_path / "answers.md").read_text()
     assert "](answers.md)" in text
     assert "**Does MPS match the references?**" in answers
-    assert "**Where does it break?** Of 7 stress runs" in answers
+    assert "**Where does it break?** at N = 625, 3 of 4 runs did not finish" in answers
     assert "## Provenance" in text and "## Answers" not in text
     assert report.write_study_page(sections[0], tmp_path) == tmp_path / "arrangement.md"
 
