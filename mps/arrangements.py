@@ -261,6 +261,10 @@ def from_file(scene: Scene, options: MPSOptions, path: Path) -> Arrangement:
             options.spacing,
             f"the arrangement file {str(path)!r} has l0 = {math.sqrt(dx * dy)}",
         )
+    # A file of fluid particles only (a stored relaxed arrangement is one) has its walls
+    # continue the lattice of the run that wrote it, as arrangement "relaxed" does; an empty
+    # ghost set would leave the box without walls.
+    has_ghosts = bool((~fluid).any())
     return Arrangement(
         np.ascontiguousarray(xf),
         np.ascontiguousarray(yf),
@@ -270,7 +274,7 @@ def from_file(scene: Scene, options: MPSOptions, path: Path) -> Arrangement:
         int(ds.attrs.get("mps_nx", 0)),
         int(ds.attrs.get("mps_ny", 0)),
         str(path),
-        ghost_x=np.ascontiguousarray(x[~fluid]),
-        ghost_y=np.ascontiguousarray(y[~fluid]),
-        ghost_kind=kind[~fluid].astype(np.int8),
+        ghost_x=np.ascontiguousarray(x[~fluid]) if has_ghosts else None,
+        ghost_y=np.ascontiguousarray(y[~fluid]) if has_ghosts else None,
+        ghost_kind=kind[~fluid].astype(np.int8) if has_ghosts else None,
     )

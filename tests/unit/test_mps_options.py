@@ -149,3 +149,17 @@ def test_a_preset_in_an_options_file(tmp_path: Path):
     options = MPSOptions.from_toml(path)
     assert options.gradient == "corrected" and options.courant == 0.1
     assert options.method == "best with courant=0.1"
+
+
+def test_a_file_of_fluid_particles_only_gets_the_walls_of_its_lattice():
+    """A stored relaxed arrangement holds fluid particles only: started from its file, the
+    run has the same wall and dummy particles as arrangement "relaxed" (not an open box)."""
+    from mps.particles import build_system
+    from mps.relaxed import relaxed_path
+
+    scene = load_scene("hot_blob")
+    by_name = MPSOptions(particles=2500, arrangement="relaxed")
+    by_file = MPSOptions(arrangement=str(relaxed_path(1.0, 1.0, 2500)))
+    systems = [build_system(scene, resolve(scene, o), o) for o in (by_name, by_file)]
+    assert systems[0].n_wall > 0 and systems[0].n_dummy > 0
+    assert (systems[1].n_wall, systems[1].n_dummy) == (systems[0].n_wall, systems[0].n_dummy)
