@@ -45,8 +45,8 @@ SCENE = "hot_blob"
 # g(r) out to the Laplacian radius of the default options (4.0 l0), the widest stencil.
 RDF_MAX = 4.0  # l0
 RDF_BIN = 0.05  # l0: resolves the square lattice's shells 1, sqrt(2), 2 l0 apart
-# The first coordination shell lies below this: square lattice 1 l0, hex 1.075 l0, and the
-# next shell of either lattice (sqrt(2) and sqrt(3) x 1.075 = 1.86 l0) lies above 1.41 l0.
+# The first coordination shell lies below this: square lattice 1 l0, hex 1.07 l0, and the
+# next shell of either lattice (sqrt(2) and sqrt(3) x 1.07 = 1.86 l0) lies above 1.41 l0.
 FIRST_SHELL = 1.4  # l0
 # Neighbours per particle for the bond-orientational orders: the first shell of the lattice
 # each order detects (4 for the square lattice, 6 for the hexagonal one).
@@ -54,8 +54,8 @@ BOND_ORDERS = (4, 6)
 # Relative distance below r_e within which a neighbour counts as at r_e (weight 0, not
 # counted): far above the round-off of a lattice distance (~1e-15), far below any spacing.
 AT_RADIUS = 1e-9
-# Top of the g(r) axis: disordered arrangements peak below 3 (jitter 2.8, relaxed 2.5 at
-# N = 2500); the lattices' shells (9 and 18) are drawn off the axis and their peak named.
+# Top of the g(r) axis: disordered arrangements peak below 3 (jitter 2.9, relaxed 2.5-2.7 at
+# N = 2500); the lattices' shells (up to 12.7 square, 13.4 hex) run off it, peak named.
 RDF_AXIS_TOP = 4.0
 
 

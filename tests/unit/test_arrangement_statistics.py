@@ -22,7 +22,7 @@ from mps.options import MPSOptions
 from mps.relaxed import relaxed_path
 
 # Sums of ~12 (2.1 l0) and ~45 (4.0 l0) weights of size ~1 carry round-off of a few 1e-15:
-# measured max |(n - n0)/n0| 1.8e-15 (N = 625) and 4.9e-15 (N = 2500) on the lattice.
+# measured max |(n - n0)/n0| on the lattice 1.8e-15 (N = 625), 4.9e-15 (2500), 1.6e-14 (10000).
 ROUND_OFF = 1e-13
 
 
