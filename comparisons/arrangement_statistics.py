@@ -16,13 +16,12 @@ The particle system is built exactly as MPS builds it (`mps.arrangements.resolve
 `mps.particles.build_system`: n0 and lambda of the lattice, wall and dummy particles
 continuing it outside the box) and the neighbour lists are those of the stepper (the cell
 search of `mps.kernels.neighbours` at the Laplacian radius, number density from
-`mps.kernels.operators`). A run file that stores fluid particles only (the relaxed
-arrangement files do) gets the lattice's ghost layers, as arrangement "relaxed" does.
+`mps.kernels.operators`); a run file of fluid particles only (a relaxed arrangement file)
+gets the ghost layers of its lattice there, as arrangement "relaxed" does.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -101,11 +100,7 @@ def arrangement_system(
     scene = load_scene(scene) if isinstance(scene, str) else scene
     base = options if options is not None else MPSOptions()
     opts = base.replace(arrangement=name, particles=particles)
-    arr = resolve(scene, opts)
-    if arr.ghost_x is not None and arr.ghost_x.size == 0:
-        # A file of fluid positions only: its ghosts continue the lattice, as for "relaxed".
-        arr = dataclasses.replace(arr, ghost_x=None, ghost_y=None, ghost_kind=None)
-    return build_system(scene, arr, opts)
+    return build_system(scene, resolve(scene, opts), opts)
 
 
 def stepper_neighbourhood(system: ParticleSystem) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
