@@ -22,6 +22,7 @@ gets the ghost layers of its lattice there, as arrangement "relaxed" does.
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -34,6 +35,7 @@ from scipy.spatial import cKDTree
 from comparisons.plots import new_figure, save_figure
 from comparisons.studies.common import format_number
 from mps.arrangements import resolve
+from mps.atomic_files import atomic_write_text
 from mps.kernels import neighbours as nbr
 from mps.kernels import operators as ops
 from mps.options import ARRANGEMENTS, MPSOptions
@@ -503,36 +505,86 @@ def figure_arrangement_statistics(
 def statistics_markdown(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     """A markdown table of the headline measures of each `arrangement_table` row."""
 
-    def pair(row: Mapping[str, Any], a: str, b: str, spec: str = ".2e") -> str:
-        return f"{format_number(row.get(a), spec)} / {format_number(row.get(b), spec)}"
+    def triple(row: Mapping[str, Any], prefix: str) -> str:
+        return " / ".join(
+            format_number(row.get(f"{prefix}_{k}"), ".2e") for k in ("mean", "rms", "max_abs")
+        )
 
     lines = [
-        "Number-density deviation (n - n0)/n0 as RMS / max |.| over interior particles "
-        "(farther than the radius from every wall) and over all; neighbour-count std at "
-        "2.1 / 4.0 l0; g(r) first peak height at its position (l0); nearest distance (l0); "
-        "fabric-tensor eigenvalue ratio within 2.1 l0; bond order |<exp(4i theta)>| and "
-        "|<exp(6i theta)>| over the 4 and 6 nearest bonds.",
+        "Over interior particles (farther than the radius from every wall): number-density "
+        "deviation (n - n0)/n0 as mean / RMS / max |.| at the gradient and density radius "
+        "2.1 l0 and the Laplacian radius 4.0 l0; neighbours within 2.1 l0 (mean, std); "
+        "g(r) first peak height at its position (l0); nearest distance min (l0); the mean "
+        "over particles of each one's fabric-tensor eigenvalue ratio within 2.1 l0 (1 is "
+        "isotropic); bond order |<exp(4i theta)>| / |<exp(6i theta)>| over the 4 and 6 "
+        "nearest bonds; the stencil moment errors the standard operators make at t = 0 "
+        "(Laplacian sum w r^2 / (lambda n0) - 1 as mean / RMS, gradient (d/n0) sum w n n^T - I "
+        "as RMS norm).",
         "",
-        "| arrangement | N | ND dev 2.1 l0 interior | ND dev 2.1 l0 all | ND dev 4.0 l0 interior "
-        "| ND dev 4.0 l0 all | neighbours std | g first peak | nearest min | fabric ratio "
-        "| psi4 | psi6 |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| arrangement | N | ND dev 2.1 l0 | ND dev 4.0 l0 | neighbours 2.1 l0 | g first peak "
+        "| nearest min | fabric ratio (local) | psi4 / psi6 | Laplacian moment | gradient moment |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         cells = [
             str(r["arrangement"]),
             f"{int(r['n_fluid']):,}",
-            pair(r, "nd_dev_gradient_interior_rms", "nd_dev_gradient_interior_max_abs"),
-            pair(r, "nd_dev_gradient_all_rms", "nd_dev_gradient_all_max_abs"),
-            pair(r, "nd_dev_laplacian_interior_rms", "nd_dev_laplacian_interior_max_abs"),
-            pair(r, "nd_dev_laplacian_all_rms", "nd_dev_laplacian_all_max_abs"),
-            pair(r, "neighbours_gradient_std", "neighbours_laplacian_std", ".2f"),
+            triple(r, "nd_dev_gradient_interior"),
+            triple(r, "nd_dev_laplacian_interior"),
+            f"{format_number(r.get('neighbours_gradient_mean'), '.2f')} ± "
+            f"{format_number(r.get('neighbours_gradient_std'), '.2f')}",
             f"{format_number(r.get('rdf_peak_height'), '.2f')} at "
-            f"{format_number(r.get('rdf_peak_position'), '.3f')}",
+            f"{format_number(r.get('rdf_peak_position'), '.2f')}",
             format_number(r.get("nearest_min"), ".3f"),
-            format_number(r.get("fabric_ratio"), ".4f"),
-            format_number(r.get("psi4"), ".3f"),
-            format_number(r.get("psi6"), ".3f"),
+            format_number(r.get("fabric_ratio_local_mean"), ".3f"),
+            f"{format_number(r.get('psi4'), '.2f')} / {format_number(r.get('psi6'), '.2f')}",
+            f"{format_number(r.get('laplacian_moment_interior_mean'), '.2e')} / "
+            f"{format_number(r.get('laplacian_moment_interior_rms'), '.2e')}",
+            format_number(r.get("gradient_moment_interior_rms"), ".3f"),
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return lines
+
+
+# --------------------------------------------------------------------------- records
+
+# How close two particles of a shipped arrangement may be, as a fraction of l0: the
+# closest pairs measured are 0.66-0.71 l0 in the full route's files at N = 625 to 10,000.
+MIN_DISTANCE_FRACTION = 0.5
+RECORDED = (
+    "nd_dev_gradient_interior_mean",
+    "nd_dev_gradient_interior_rms",
+    "nd_dev_gradient_interior_max_abs",
+    "nd_dev_laplacian_interior_rms",
+    "neighbours_gradient_mean",
+    "neighbours_gradient_std",
+    "rdf_peak_height",
+    "nearest_min",
+    "fabric_ratio_local_mean",
+    "psi4",
+    "psi6",
+    "laplacian_moment_interior_mean",
+    "gradient_moment_interior_rms",
+)
+
+
+def statistics_record_path(arrangement_file: Path) -> Path:
+    """Where the statistics of a stored arrangement file are recorded (beside it)."""
+    return arrangement_file.with_suffix(".statistics.json")
+
+
+def arrangement_record(arrangement_file: Path) -> dict[str, float]:
+    """The RECORDED statistics of a stored arrangement file, as MPS builds it."""
+    numbers = measure_arrangement(arrangement_file).numbers
+    return {k: float(numbers[k]) for k in ("n_fluid", "l0", *RECORDED)}
+
+
+def write_statistics_record(arrangement_file: Path) -> Path:
+    """Record the statistics of `arrangement_file` beside it (atomically): the shipped
+    arrangement must reproduce them (tests/verification), and the report quotes them. The
+    record is outside the arrangement file, so the runs keyed on that file's content stay
+    valid when it is written."""
+    path = statistics_record_path(Path(arrangement_file))
+    record = arrangement_record(Path(arrangement_file))
+    atomic_write_text(path, json.dumps(record, indent=1, sort_keys=True) + "\n")
+    return path
