@@ -17,6 +17,12 @@ import numpy as np
 import xarray as xr
 
 from comparisons import metrics
+from comparisons.arrangement_statistics import (
+    arrangement_table,
+    figure_arrangement_statistics,
+    measure_arrangement,
+    statistics_markdown,
+)
 from comparisons.interpolate import time_index
 from comparisons.mismatch import field_mismatch, mismatch_over_time
 from comparisons.plots import (
@@ -28,6 +34,7 @@ from comparisons.plots import (
 )
 from comparisons.store import RunSpec
 from comparisons.studies.common import (
+    ARRANGEMENT_NAMES,
     FIGURE_TIMES,
     FULL_LEVELS,
     OUTPUT_STEP,
@@ -223,6 +230,19 @@ def run_study(settings: StudySettings) -> StudyResult:
         metric_rows.append(values)
     metrics_csv = write_csv(out_dir / "arrangement_metrics.csv", metric_rows)
 
+    stats = arrangement_statistics(p.particles)
+    stats_csv = write_csv(out_dir / "arrangement_statistics.csv", arrangement_table(stats))
+    figures.append(
+        figure_arrangement_statistics(
+            {
+                s.label: s
+                for s in stats
+                if s.numbers["n_fluid"] == p.particles or "relaxed" in s.label
+            },
+            out_dir / "fig_arrangement_statistics.png",
+            command,
+        )
+    )
     pairs = reference_pairs(grid_runs)
     numbers = _headline(rows, labels, floor)
     numbers["reference_pairs"] = pairs
@@ -232,10 +252,62 @@ def run_study(settings: StudySettings) -> StudyResult:
         floor=floor,
         plan=p,
         metric_rows=metric_rows,
+        statistics=arrangement_table(stats),
         wall_times={label: run_wall_time(ds) for label, ds in runs.items()},
     )
     markdown = _markdown(numbers, labels, metric_rows, command)
-    return StudyResult("arrangement", markdown, figures, [mismatch_csv, metrics_csv], numbers)
+    return StudyResult(
+        "arrangement", markdown, figures, [mismatch_csv, metrics_csv, stats_csv], numbers
+    )
+
+
+def statistics_answer(rows: list[dict[str, Any]], particles: int) -> str:
+    """One sentence on what sets (a) apart from (b) and the jittered lattice at `particles`."""
+    by = {r["arrangement"]: r for r in rows}
+    a = by.get(f"(a) relaxed N={particles}")
+    jitter = by.get(ARRANGEMENT_NAMES["jitter"])
+    if a is None or jitter is None:
+        return "(a) relaxed is not stored at this count: no statistics to set against (b)."
+
+    def spread(r: dict[str, Any]) -> float:
+        mean, rms = r["nd_dev_gradient_interior_mean"], r["nd_dev_gradient_interior_rms"]
+        return math.sqrt(max(rms * rms - mean * mean, 0.0))
+
+    return (
+        f"At N = {particles:,}, (a) relaxed is denser than the lattice's n0 by "
+        f"{100 * a['nd_dev_gradient_interior_mean']:+.1f} % on average at 2.1 l0 (spread "
+        f"{100 * spread(a):.1f} %), has no lattice orientation (psi4 {a['psi4']:.2f}, psi6 "
+        f"{a['psi6']:.2f}) and puts the standard Laplacian's second moment "
+        f"{100 * a['laplacian_moment_interior_mean']:+.1f} % off on average; the jittered "
+        f"lattice is {100 * jitter['nd_dev_gradient_interior_mean']:+.1f} % (spread "
+        f"{100 * spread(jitter):.1f} %) and keeps the square orientation (psi4 "
+        f"{jitter['psi4']:.2f}). The lattice (b) is exact: deviation and moment errors at "
+        "round-off. (a)'s mean deviation by count: "
+        + ", ".join(
+            f"{100 * r['nd_dev_gradient_interior_mean']:+.1f} % at N = {int(r['n_fluid']):,}"
+            for r in rows
+            if r["arrangement"].startswith("(a) relaxed")
+        )
+        + "."
+    )
+
+
+# The counts at which the relaxed arrangement's statistics are shown beside the regular
+# ones: the convergence study's default counts (all shipped).
+STATISTICS_COUNTS = (625, 2500, 10000)
+
+
+def arrangement_statistics(particles: int) -> list[Any]:
+    """The statistics of every arrangement the studies use: the lattice, hex and jittered
+    lattice at `particles`, and (a) relaxed at each STATISTICS_COUNTS count it is stored for."""
+    out = [
+        measure_arrangement(name, particles, label=f"{ARRANGEMENT_NAMES.get(name, name)}")
+        for name in ("lattice", "hex", "jitter")
+    ]
+    for n in STATISTICS_COUNTS:
+        if relaxed_available(n):
+            out.append(measure_arrangement("relaxed", n, label=f"(a) relaxed N={n}"))
+    return out
 
 
 def reference_pairs(grid_runs: dict[str, xr.Dataset]) -> list[dict[str, Any]]:
@@ -306,6 +378,19 @@ def _markdown(numbers: dict, labels: dict[str, str], metric_rows: list[dict], co
             f"| {r['pair']} | {r['time']:g} | {r['rms_T']:.2e} | {r['max_T']:.2e} |"
             for r in numbers["reference_pairs"]
         ]
+    lines += [
+        "",
+        "### What makes (a) behave differently from (b)?",
+        "",
+        "The statistics of each arrangement as MPS builds it (`comparisons.arrangement_statistics`"
+        "; t = 0, before any step):",
+        "",
+        statistics_answer(numbers["statistics"], numbers["plan"].particles),
+        "",
+        *statistics_markdown(numbers["statistics"]),
+        "",
+        "![Arrangement statistics](fig_arrangement_statistics.png)",
+    ]
     lines += failed_records_block(numbers["failed"])
     lines += [
         "",
