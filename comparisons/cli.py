@@ -37,6 +37,9 @@ EXIT_BAD_INPUT = 2
 EXIT_BLOWUP = 3
 
 SOLVERS = solvers.solver_names()
+# The ways `arrangement relaxed` makes arrangement (a), the default first (the names of
+# comparisons.relaxation.ROUTES, which loads MPS: kept here so --help loads no solver).
+ARRANGEMENT_ROUTES = ("full", "split")
 
 # Command-line flag -> MPS options key (the options-TOML keys; see mps/options.py).
 MPS_FLAGS = {
@@ -83,6 +86,7 @@ COMMAND_INPUT_ERRORS = {
     "comparisons.bench_reference": ("BenchError",),
     "comparisons.store": ("RunSpecError",),
     "comparisons.executor": ("ExecutorError",),
+    "comparisons.relaxation": ("SplitRouteError",),
 }
 
 
@@ -190,13 +194,27 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_arrangement(args: argparse.Namespace) -> int:
-    from comparisons.relaxation import benard_box, make_relaxed_arrangement
+    from comparisons.relaxation import (
+        ROUTE_SPLIT,
+        benard_box,
+        make_relaxed_arrangement,
+        make_split_arrangement,
+    )
 
     box = benard_box(args.Lx, args.Ly)
     out = Path(args.out) if args.out else None
-    path = make_relaxed_arrangement(
-        box, args.particles, force=args.force, progress=not args.quiet, out=out
-    )
+    progress = not args.quiet
+    if args.route == ROUTE_SPLIT:
+        coarse = Path(args.coarse) if args.coarse else None
+        path = make_split_arrangement(
+            box, args.particles, coarse=coarse, force=args.force, progress=progress, out=out
+        )
+    else:
+        if args.coarse:
+            raise InputError(f"--coarse {args.coarse}: applies to --route split only")
+        path = make_relaxed_arrangement(
+            box, args.particles, force=args.force, progress=progress, out=out
+        )
     print(path)
     return 0
 
@@ -385,6 +403,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--Ly", type=float, default=1.0)
     p.add_argument("--force", action="store_true", help="remake even if cached")
     p.add_argument("--out", help="file to write (default: the cache, runs/arrangements/)")
+    p.add_argument(
+        "--route",
+        choices=ARRANGEMENT_ROUTES,
+        default=ARRANGEMENT_ROUTES[0],
+        help="full: benard from a square lattice to steady state; split: the stored "
+        "arrangement of N/4 split in four and relaxed briefly",
+    )
+    p.add_argument(
+        "--coarse",
+        help="split: the arrangement of N/4 to split (default: the stored one, found as runs "
+        "find it)",
+    )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_arrangement)
 

@@ -11,21 +11,36 @@ whoever starts runs calls `ensure_relaxed_arrangement` first.
 Steady means: over the last STEADY_WINDOW of the run, the kinetic energy and
 the bottom-wall Nusselt number each stay within STEADY_TOLERANCE (relative)
 of their final values.
+
+The split route (`make_split_arrangement`) makes the arrangement of N = 4 N_c
+particles from the stored one of N_c: each coarse particle becomes four at
+(+-l0c/4, +-l0c/4) with a small seeded jitter, kept off the walls and with close
+pairs pushed apart (`split_positions`); the four inherit its velocity and
+temperature, and a short benard run of SPLIT_RELAX_TIME continues the coarse
+run's steady flow at the fine spacing until the number density has settled to
+the full route's level. The fine run's ghost layers are the square lattice of N,
+as the full route's are. Its cost is that of SPLIT_RELAX_TIME of steady flow
+instead of RELAXED_END_TIME from rest.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import math
+import tempfile
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
+from scipy.spatial import cKDTree
 
-from mps.arrangements import relaxed_count
-from mps.io import KIND_FLUID, write_run
-from mps.options import MPSOptions
-from mps.relaxed import cache_dir, regular_samples, relaxed_path
-from mps.run import run_mps
+from mps.arrangements import relaxed_count, resolve, square_counts
+from mps.io import KIND_FLUID, particle_dataset, read_run, scene_of, write_run
+from mps.options import MPSOptions, OptionsError
+from mps.particles import build_system
+from mps.relaxed import cache_dir, making_command, regular_samples, relaxed_path
+from mps.run import SOLVER, prepare, run_mps, simulate
 from mps.scene import Scene, load_scene
 
 # Time to steady state of benard (Ra 1e4, Pr 7) from T = 0, measured 2026-12-14. FiPy and
@@ -41,10 +56,67 @@ STEADY_WINDOW = 0.05
 # has ~2 %; 0.05 is 2.5 of those. Kinetic energy changes by 0.1-0.3 % there.
 STEADY_TOLERANCE = 0.05
 STEADY_SERIES = ("dt", "kinetic_energy", "vrms", "nusselt_bottom", "nusselt_top")
+# The stored arrangement keeps these fields of its last snapshot.
+STORED_FIELDS = ("x", "y", "u", "v", "p", "T", "kind")
+
+ROUTE_FULL, ROUTE_SPLIT = "full", "split"
+ROUTES = (ROUTE_FULL, ROUTE_SPLIT)
+SPLIT_FACTOR = 4  # fine particles per coarse one (2 x 2)
+# Length of the relaxing run of the split route, measured 2026-12-17 at N = 2500 from the
+# full route's 625 (diagnostics every 2e-4; means over the 0.002 before each time):
+#                          density_deviation_rms    density_deviation_max
+#   split, t = 0              0.121                    0.575
+#   t = 0.002                 0.043                    0.140
+#   t = 0.005                 0.0328                   0.079
+#   t = 0.01                  0.0323                   0.078
+#   t = 0.02                  0.0286                   0.072
+#   t = 0.05                  0.0279                   0.070
+#   full 2500, its steady     0.0290 (0.0273-0.0300)   0.074 (0.059-0.088)
+# (the last row: the full route's arrangement continued with its own flow for 0.02, mean
+# and range of 101 samples). At 0.005 and 0.01 the RMS is still ~10 % above the full
+# route's range; from 0.02 both figures are inside it. The run carries the coarse run's
+# flow (see make_split_arrangement): started at rest instead, the RMS stalls at 0.039-0.041
+# and the max at 0.20-0.24 over 0.02-0.05 (the fluid barely moves that early). A finer N
+# settles in fewer time units (half the step for half the spacing), so 0.02 holds above 2500.
+SPLIT_RELAX_TIME = 0.02
+# Uniform jitter of each split particle, per coordinate, in units of the fine spacing l0.
+# Without it every coarse particle leaves an exact axis-aligned square of side l0; 0.05 l0
+# breaks that alignment and is small enough to change no measured figure (at N = 2500 the
+# run without it ends at RMS 0.0294, max 0.080 at t = 0.02, like the jittered one).
+SPLIT_JITTER = 0.05
+SPLIT_SEED = 0
+# No split particle closer than this (in units of l0) to a wall: the lattice's first row,
+# one l0 from the first wall particles. Needed: a coarse particle can be as close as 0.19
+# l0c to a wall (625), so a quarter-spacing offset puts its children outside the box.
+# (0.25 l0 settles to the same figures at N = 2500: RMS 0.0291 at t = 0.02.)
+SPLIT_WALL_MARGIN = 0.5
+# Split particles closer than this (in units of l0) are pushed apart before the run: the
+# closest pair of the full route's arrangements (0.707 l0 at 2500, 0.714 at 625). The raw
+# split has pairs at 0.22 l0 (625 -> 2500) and density deviation up to 1.5; its first step
+# throws a particle through the wall, as it does after separating to only 0.5 l0.
+SPLIT_MIN_SEPARATION = 0.7
+SPLIT_SEPARATION_SWEEPS = 200
+SPLIT_DIAGNOSTICS_INTERVAL = 2.0e-4
+# The stored settling figures are means over this last part of the relaxing run.
+SPLIT_SETTLED_WINDOW = 0.002
+SPLIT_SERIES = STEADY_SERIES + ("density_deviation_rms", "density_deviation_max")
 
 
 class RelaxedArrangementError(RuntimeError):
     """The Benard run that makes a relaxed arrangement did not reach a steady state."""
+
+
+class SplitRouteError(ValueError):
+    """Bad input to the split route: a particle count it cannot make, or no coarse file."""
+
+
+def _benard(Lx: float, Ly: float, end_time: float, diagnostics_interval: float) -> Scene:
+    scene = load_scene("benard", [f"domain.Lx={float(Lx)!r}", f"domain.Ly={float(Ly)!r}"])
+    return scene.replace(
+        end_time=float(end_time),
+        output_times=(0.0, float(end_time)),
+        diagnostics_interval=float(diagnostics_interval),
+    )
 
 
 def benard_box(Lx: float, Ly: float, end_time: float = RELAXED_END_TIME) -> Scene:
@@ -53,10 +125,7 @@ def benard_box(Lx: float, Ly: float, end_time: float = RELAXED_END_TIME) -> Scen
         raise ValueError(
             f"end_time = {end_time!r}: must be a number > the steadiness window {STEADY_WINDOW}"
         )
-    scene = load_scene("benard", [f"domain.Lx={float(Lx)!r}", f"domain.Ly={float(Ly)!r}"])
-    return scene.replace(
-        end_time=float(end_time), output_times=(0.0, float(end_time)), diagnostics_interval=1e-3
-    )
+    return _benard(Lx, Ly, end_time, 1e-3)
 
 
 def steadiness(ds: xr.Dataset, window: float = STEADY_WINDOW) -> dict[str, float]:
@@ -110,24 +179,298 @@ def make_relaxed_arrangement(
             f"benard with {n} particles was not steady by t = {end_time}: relative "
             f"change over the last {STEADY_WINDOW} is {steady} (allowed {tolerance})"
         )
-    final = ds.isel(time=[-1])
-    fluid = ds["kind"].values == KIND_FLUID
-    stored = final.isel(particle=np.nonzero(fluid)[0])
-    # One snapshot of the fluid, plus the few diagnostic series that show it is steady.
-    keep = ("x", "y", "u", "v", "p", "T", "kind") + STEADY_SERIES
-    stored = stored[[v for v in keep if v in stored]]
-    stored.attrs = dict(ds.attrs)
-    stored.attrs.update(
+    return _store_fluid(
+        ds,
+        path,
+        STEADY_SERIES,
+        relaxed_route=ROUTE_FULL,
         relaxed_from="benard from a square lattice",
         relaxed_end_time=float(end_time),
         relaxed_steadiness=json.dumps(steady),
         relaxed_steady_window=STEADY_WINDOW,
         relaxed_steady_tolerance=float(tolerance),
-        relaxed_command=f"mpsbench arrangement relaxed --particles {n} --Lx {box.Lx:g} "
-        f"--Ly {box.Ly:g} --force",
+        relaxed_command=_command(box, n, ROUTE_FULL),
     )
+
+
+def _command(box: Scene, n: int, route: str, coarse: Path | None = None) -> str:
+    """The command that regenerates the arrangement `route` makes of `n` particles in `box`
+    (from the given `coarse` file, if the split was given one)."""
+    route_flags = "" if route == ROUTE_FULL else f" --route {route}"
+    if coarse is not None:
+        route_flags += f" --coarse {coarse}"
+    return (
+        f"mpsbench arrangement relaxed --particles {n} --Lx {box.Lx:g} --Ly {box.Ly:g}"
+        f"{route_flags} --force"
+    )
+
+
+def _store_fluid(ds: xr.Dataset, path: Path, series: tuple[str, ...], **attrs: object) -> Path:
+    """Store the run's last snapshot of the fluid and its diagnostic `series`, with the run's
+    attributes plus `attrs` (how it was made)."""
+    final = ds.isel(time=[-1])
+    fluid = ds["kind"].values == KIND_FLUID
+    stored = final.isel(particle=np.nonzero(fluid)[0])
+    stored = stored[[v for v in STORED_FIELDS + series if v in stored]]
+    stored.attrs = dict(ds.attrs)
+    stored.attrs.update(attrs)
     write_run(stored, path)
     return path
+
+
+# --------------------------------------------------------------------------- split route
+
+
+def split_positions(
+    x: np.ndarray,
+    y: np.ndarray,
+    coarse_spacing: float,
+    Lx: float,
+    Ly: float,
+    *,
+    seed: int = SPLIT_SEED,
+    jitter: float = SPLIT_JITTER,
+    margin: float = SPLIT_WALL_MARGIN,
+    separation: float = SPLIT_MIN_SEPARATION,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each particle (x, y) made four at (+-l0c/4, +-l0c/4), jittered, kept inside the box.
+
+    The fine spacing is l0 = l0c / 2; `jitter` and `margin` are in units of it. Returns the
+    fine positions and, for each, the index of its coarse particle (particles 4k .. 4k + 3
+    come from particle k).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    l0 = 0.5 * coarse_spacing
+    quarter = 0.25 * coarse_spacing
+    ox = np.array([-quarter, quarter, -quarter, quarter])
+    oy = np.array([-quarter, -quarter, quarter, quarter])
+    parent = np.repeat(np.arange(x.size), SPLIT_FACTOR)
+    fx = (x[:, None] + ox[None, :]).ravel()
+    fy = (y[:, None] + oy[None, :]).ravel()
+    shift = np.random.default_rng(seed).uniform(-jitter, jitter, (2, fx.size)) * l0
+    edge = margin * l0
+    fx = np.clip(fx + shift[0], edge, Lx - edge)
+    fy = np.clip(fy + shift[1], edge, Ly - edge)
+    fx, fy = separate_pairs(fx, fy, separation * l0, (edge, Lx - edge), (edge, Ly - edge))
+    return np.ascontiguousarray(fx), np.ascontiguousarray(fy), parent
+
+
+def separate_pairs(
+    x: np.ndarray,
+    y: np.ndarray,
+    distance: float,
+    x_range: tuple[float, float],
+    y_range: tuple[float, float],
+    sweeps: int = SPLIT_SEPARATION_SWEEPS,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Push every pair closer than `distance` apart, symmetrically along the pair, keeping
+    each point in the ranges, until none is closer than (1 - 1e-3) `distance` or `sweeps` run
+    out. Each sweep moves a point by the sum of its pairs' half-overlaps."""
+    x, y = x.copy(), y.copy()
+    for _ in range(sweeps):
+        pairs = cKDTree(np.stack([x, y], axis=1)).query_pairs(
+            distance * (1.0 - 1e-3), output_type="ndarray"
+        )
+        if pairs.size == 0:
+            break
+        i, j = pairs[:, 0], pairs[:, 1]
+        dx, dy = x[j] - x[i], y[j] - y[i]
+        r = np.hypot(dx, dy)
+        half = 0.5 * (distance - r) / np.maximum(r, 1e-12 * distance)
+        mx = np.bincount(j, half * dx, x.size) - np.bincount(i, half * dx, x.size)
+        my = np.bincount(j, half * dy, y.size) - np.bincount(i, half * dy, y.size)
+        x = np.clip(x + mx, *x_range)
+        y = np.clip(y + my, *y_range)
+    return x, y
+
+
+def split_count(box: Scene, n: object) -> int:
+    """The coarse count N / 4 of a split to `n`; SplitRouteError unless N / 4 fills the box
+    with a square lattice exactly (then N does too, at half its spacing)."""
+    allowed = (
+        f"the split route makes N = {SPLIT_FACTOR} x N_c, N_c a count whose square lattice "
+        f"fills the {box.Lx:g} x {box.Ly:g} box exactly"
+    )
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < SPLIT_FACTOR * 4:
+        raise SplitRouteError(f"--particles = {n!r}: {allowed} (N_c >= 4)")
+    coarse = int(n) // SPLIT_FACTOR
+    try:
+        nx, ny = square_counts(box, MPSOptions(particles=coarse))
+    except OptionsError:
+        nx = ny = 0
+    if n % SPLIT_FACTOR or nx * ny != coarse:
+        near = _split_counts_near(box, int(n))
+        raise SplitRouteError(
+            f"--particles = {n!r}: {allowed}" + (f"; nearest: {near}" if near else "")
+        )
+    return coarse
+
+
+def _split_counts_near(box: Scene, n: int) -> list[int]:
+    """Split counts near `n`: 4 x the square lattices near n / 4 (for the error message)."""
+    ratio = box.Lx / box.Ly
+    near = set()
+    for ny in range(2, int(math.sqrt(n / SPLIT_FACTOR / ratio)) + 3):
+        nx = ratio * ny
+        if abs(nx - round(nx)) < 1e-6 * nx and round(nx) >= 2:
+            near.add(SPLIT_FACTOR * int(round(nx)) * ny)
+    return sorted(near, key=lambda c: (abs(c - n), c))[:3]
+
+
+def coarse_arrangement(box: Scene, n: int) -> Path:
+    """The stored relaxed arrangement of N / 4 the split to `n` starts from (found where
+    mps.relaxed finds arrangements); SplitRouteError naming its command when missing."""
+    coarse = split_count(box, n)
+    path = relaxed_path(box.Lx, box.Ly, coarse)
+    if not path.exists():
+        raise SplitRouteError(
+            f"--route split --particles {n}: the split starts from the relaxed arrangement of "
+            f"{coarse} particles, which is not stored (looked for {path}); make it first with "
+            f"`{making_command(coarse, box.Lx, box.Ly)}`"
+        )
+    return path
+
+
+def write_split_start(box: Scene, n: int, coarse: xr.Dataset, path: Path, seed: int) -> Path:
+    """The split of `coarse` (a stored relaxed arrangement of n / 4) as a particle run file
+    that MPSOptions(arrangement=path) loads: its fluid particles are the split ones, its wall
+    and dummy particles those of the square lattice of n (the ghosts of the full route), and
+    u, v, T carry each coarse particle's values to its four."""
+    lattice = resolve(box, MPSOptions(particles=n))
+    system = build_system(box, lattice, MPSOptions(particles=n))
+    nf, n_ghost = system.n_fluid, system.n_ghost
+    coarse_box = scene_of(coarse)
+    if (coarse_box.Lx, coarse_box.Ly) != (box.Lx, box.Ly):
+        raise SplitRouteError(
+            f"coarse arrangement of a {coarse_box.Lx:g} x {coarse_box.Ly:g} box: the split "
+            f"needs one of the {box.Lx:g} x {box.Ly:g} box"
+        )
+    coarse_dx = float(coarse.attrs["mps_dx"])
+    if not (math.isclose(coarse_dx, 2.0 * lattice.dx) and coarse["x"].shape[-1] * 4 == nf):
+        raise SplitRouteError(
+            f"coarse arrangement with {coarse['x'].shape[-1]} particles at l0 = {coarse_dx:g}: "
+            f"the split to {n} needs {nf // SPLIT_FACTOR} at l0 = {2.0 * lattice.dx:g}"
+        )
+    last = coarse.isel(time=-1)
+    fx, fy, parent = split_positions(
+        last["x"].values, last["y"].values, coarse_dx, box.Lx, box.Ly, seed=seed
+    )
+    ghosts = np.zeros(n_ghost)
+    fields = {
+        "x": np.concatenate([fx, system.x0[nf:]]),
+        "y": np.concatenate([fy, system.y0[nf:]]),
+        **{name: np.concatenate([last[name].values[parent], ghosts]) for name in ("u", "v", "T")},
+    }
+    ds = particle_dataset(
+        scene=box,
+        solver=SOLVER,
+        options=MPSOptions(particles=n).to_dict(),
+        times=np.array([0.0]),
+        fields={k: v[None, :] for k, v in fields.items()},
+        kind=system.kind,
+        t_diag=np.empty(0),
+        diagnostics={},
+        extra_attrs={
+            "mps_lattice": lattice.lattice,
+            "mps_dx": lattice.dx,
+            "mps_dy": lattice.dy,
+            "mps_nx": lattice.nx,
+            "mps_ny": lattice.ny,
+            "split_seed": int(seed),
+            "split_jitter": SPLIT_JITTER,
+            "split_wall_margin": SPLIT_WALL_MARGIN,
+            "split_min_separation": SPLIT_MIN_SEPARATION,
+        },
+    )
+    return write_run(ds, path)
+
+
+def sha256_of(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def make_split_arrangement(
+    box: Scene,
+    n: int,
+    *,
+    coarse: Path | None = None,
+    force: bool = False,
+    progress: bool = True,
+    out: Path | None = None,
+    relax_time: float = SPLIT_RELAX_TIME,
+    seed: int = SPLIT_SEED,
+    carry_flow: bool = True,
+) -> Path:
+    """Arrangement (a) of `n` = 4 N_c particles from the stored one of N_c: split, relax, store.
+
+    `coarse` is the coarse arrangement's file (default: where mps.relaxed finds it). The
+    relaxing run starts from the split with the coarse run's velocity and temperature
+    (`carry_flow`), or at rest with the scene's initial temperature. Returns the stored
+    file at once if it exists (unless `force`). `relax_time` exists for tests (a tiny run)
+    and for the measurement that chose SPLIT_RELAX_TIME.
+    """
+    split_count(box, n)
+    given = Path(coarse) if coarse is not None else None
+    coarse = given if given is not None else coarse_arrangement(box, n)
+    if not coarse.exists():
+        raise SplitRouteError(f"--coarse = {str(coarse)!r}: no such file")
+    path = out or relaxed_path(box.Lx, box.Ly, n)
+    if path.exists() and not force:
+        return path
+    scene = _benard(box.Lx, box.Ly, relax_time, min(SPLIT_DIAGNOSTICS_INTERVAL, relax_time / 10))
+    coarse_ds = read_run(coarse)
+    with tempfile.TemporaryDirectory(prefix="split-start-") as tmp:
+        start = write_split_start(box, n, coarse_ds, Path(tmp) / "start.nc", seed)
+        options = MPSOptions.from_dict({"particles": n, "arrangement": str(start)})
+        stepper = prepare(scene, options)
+        initial = stepper.initial_state()
+        if carry_flow:
+            carried = read_run(start).isel(time=0)
+            nf = stepper.system.n_fluid
+            for name in ("u", "v", "T"):
+                setattr(initial, name, np.ascontiguousarray(carried[name].values[:nf]))
+        ds = simulate(stepper, progress=progress, initial=initial)
+    # The run's options name its start, a temporary file: record what it was instead.
+    recorded = json.loads(ds.attrs["options"])
+    recorded["arrangement"] = f"split of {coarse.name}"
+    ds.attrs["options"] = json.dumps(recorded, sort_keys=True)
+    ds.attrs["mps_arrangement_source"] = recorded["arrangement"]
+    return _store_fluid(
+        ds,
+        path,
+        SPLIT_SERIES,
+        relaxed_route=ROUTE_SPLIT,
+        relaxed_from=f"benard from the relaxed arrangement of {n // SPLIT_FACTOR} particles, "
+        "each split in four at (+-l0c/4, +-l0c/4) and jittered, "
+        + ("with its velocity and temperature" if carry_flow else "from rest"),
+        relaxed_end_time=float(relax_time),
+        relaxed_coarse_file=str(coarse),
+        relaxed_coarse_sha256=sha256_of(coarse),
+        relaxed_coarse_command=str(coarse_ds.attrs.get("relaxed_command", "")),
+        relaxed_split_seed=int(seed),
+        relaxed_split_jitter=SPLIT_JITTER,
+        relaxed_split_wall_margin=SPLIT_WALL_MARGIN,
+        relaxed_split_min_separation=SPLIT_MIN_SEPARATION,
+        relaxed_split_carry_flow=int(carry_flow),
+        relaxed_settling=json.dumps(settling_figures(ds)),
+        relaxed_command=_command(box, n, ROUTE_SPLIT, given),
+    )
+
+
+def settling_figures(ds: xr.Dataset, window: float = SPLIT_SETTLED_WINDOW) -> dict[str, float]:
+    """The relaxing run's number-density deviation (RMS and max over the fluid), kinetic
+    energy and bottom Nusselt number (the flow it carried): at its start, and their means
+    over its last `window` (single samples of the max scatter by up to 20 % in the steady state)."""
+    t = ds["t_diag"].values
+    last = t >= t[-1] - window * (1.0 + 1e-9)
+    out = {}
+    names = ("density_deviation_rms", "density_deviation_max", "kinetic_energy", "nusselt_bottom")
+    for name in names:
+        values = ds[name].values
+        out[f"{name}_start"] = float(values[0])
+        out[f"{name}_final_mean"] = float(np.mean(values[last]))
+    return out
 
 
 def ensure_relaxed_arrangement(

@@ -116,28 +116,33 @@ def test_a_missing_arrangement_is_refused_naming_the_command_that_makes_it(tmp_p
     assert not list(tmp_path.rglob("*.nc"))  # nothing was made
 
 
-def tiny_making(calls):
-    """make_relaxed_arrangement as a tiny run (see the made-then-cached test), counting calls."""
+def tiny_making(calls, progress=None):
+    """make_relaxed_arrangement as a tiny run (see the made-then-cached test), counting calls
+    (and recording the `progress` each asked for in `progress`, if given)."""
     make = relaxation.make_relaxed_arrangement
 
     def making(box, n, **kwargs):
         calls.append((box.Lx, box.Ly, n))
+        if progress is not None:
+            progress.append(kwargs.get("progress", True))
         return make(box, n, **{**kwargs, "end_time": 0.06, "tolerance": math.inf})
 
     return making
 
 
-def test_the_run_command_makes_a_missing_arrangement_first(tmp_path, monkeypatch):
+def test_the_run_command_makes_a_missing_arrangement_first(tmp_path, monkeypatch, capsys):
     from comparisons import cli
 
     monkeypatch.setenv("MPSBENCH_CACHE", str(tmp_path))
-    calls = []
-    monkeypatch.setattr(relaxation, "make_relaxed_arrangement", tiny_making(calls))
+    calls, progress = [], []
+    monkeypatch.setattr(relaxation, "make_relaxed_arrangement", tiny_making(calls, progress))
     out = tmp_path / "run.nc"
     argv = ["run", "hot_blob", "--particles", "256", "--arrangement", "relaxed"]
     argv += ["--max-steps", "1", "--quiet", "--out", str(out)]
     assert cli.main(argv) == 0
     assert calls == [(1.0, 1.0, 256)]
+    # --quiet: neither the Benard run that makes the arrangement nor the run shows a bar.
+    assert progress == [False] and capsys.readouterr().err == ""
     made = read_run(tmp_path / "arrangements" / "relaxed_1x1_N256.nc")
     ds = read_run(out)
     fluid = ds["kind"].values == KIND_FLUID
