@@ -62,22 +62,27 @@ STORED_FIELDS = ("x", "y", "u", "v", "p", "T", "kind")
 ROUTE_FULL, ROUTE_SPLIT = "full", "split"
 ROUTES = (ROUTE_FULL, ROUTE_SPLIT)
 SPLIT_FACTOR = 4  # fine particles per coarse one (2 x 2)
-# Length of the relaxing run of the split route, measured 2026-12-17 at N = 2500 from the
-# full route's 625 (diagnostics every 2e-4; means over the 0.002 before each time):
-#                          density_deviation_rms    density_deviation_max
-#   split, t = 0              0.121                    0.575
-#   t = 0.002                 0.043                    0.140
-#   t = 0.005                 0.0328                   0.079
-#   t = 0.01                  0.0323                   0.078
-#   t = 0.02                  0.0286                   0.072
-#   t = 0.05                  0.0279                   0.070
-#   full 2500, its steady     0.0290 (0.0273-0.0300)   0.074 (0.059-0.088)
-# (the last row: the full route's arrangement continued with its own flow for 0.02, mean
-# and range of 101 samples). At 0.005 and 0.01 the RMS is still ~10 % above the full
-# route's range; from 0.02 both figures are inside it. The run carries the coarse run's
-# flow (see make_split_arrangement): started at rest instead, the RMS stalls at 0.039-0.041
-# and the max at 0.20-0.24 over 0.02-0.05 (the fluid barely moves that early). A finer N
-# settles in fewer time units (half the step for half the spacing), so 0.02 holds above 2500.
+# Length of the relaxing run of the split route, measured 2026-12-17 (diagnostics every
+# 2e-4; means over the 0.002 before each time), from the full route's arrangements:
+#                     625 -> 2500                 2500 -> 10000
+#                     deviation RMS   max         deviation RMS   max
+#   split, t = 0      0.121           0.575       0.122           0.518
+#   t = 0.002         0.043           0.140       0.042           0.123
+#   t = 0.005         0.0328          0.079       0.0351          0.081
+#   t = 0.01          0.0323          0.078       0.0309          0.080
+#   t = 0.02          0.0286          0.072       0.0317          0.074
+#   t = 0.05          0.0279          0.070
+#   full route        0.0290          0.074       0.0309          0.071
+#    (its range)      (0.0273-0.0300) (0.059-0.088) (0.0306-0.0313) (0.063-0.092)
+# ("full route": its arrangement of that N continued with its own flow, 101 samples over
+# 0.02 at 2500, 51 over 0.01 at 10000; at 625 it is 0.0296 and 0.081.) At 2500 the RMS is
+# ~10 % above the full route's range at 0.005 and 0.01 and inside it from 0.02; at 10000
+# it is within 3 % of the full route's from 0.01 (window means 0.0300-0.0317 over
+# 0.01-0.02) and the max inside its range. The run carries the coarse run's flow (see
+# make_split_arrangement): started at rest instead (2500), the RMS stalls at 0.039-0.041
+# and the max at 0.20-0.24 over 0.02-0.05, as the fluid barely moves that early. Cost, one
+# core on a shared machine (user seconds): 625 -> 2500 12 s against the full route's 165 s;
+# 2500 -> 10000 68 s against 1216 s.
 SPLIT_RELAX_TIME = 0.02
 # Uniform jitter of each split particle, per coordinate, in units of the fine spacing l0.
 # Without it every coarse particle leaves an exact axis-aligned square of side l0; 0.05 l0
@@ -233,11 +238,12 @@ def split_positions(
     margin: float = SPLIT_WALL_MARGIN,
     separation: float = SPLIT_MIN_SEPARATION,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Each particle (x, y) made four at (+-l0c/4, +-l0c/4), jittered, kept inside the box.
+    """Each particle (x, y) made four at (+-l0c/4, +-l0c/4), jittered, kept `margin` off the
+    walls, and then no two closer than `separation` (`separate_pairs`).
 
-    The fine spacing is l0 = l0c / 2; `jitter` and `margin` are in units of it. Returns the
-    fine positions and, for each, the index of its coarse particle (particles 4k .. 4k + 3
-    come from particle k).
+    The fine spacing is l0 = l0c / 2; `jitter`, `margin` and `separation` are in units of
+    it. Returns the fine positions and, for each, the index of its coarse particle
+    (particles 4k .. 4k + 3 come from particle k).
     """
     x = np.asarray(x, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
@@ -406,9 +412,14 @@ def make_split_arrangement(
 
     `coarse` is the coarse arrangement's file (default: where mps.relaxed finds it). The
     relaxing run starts from the split with the coarse run's velocity and temperature
-    (`carry_flow`), or at rest with the scene's initial temperature. Returns the stored
-    file at once if it exists (unless `force`). `relax_time` exists for tests (a tiny run)
-    and for the measurement that chose SPLIT_RELAX_TIME.
+    (`carry_flow`, the default), or at rest with the scene's initial temperature.
+    Carrying them is what makes the result arrangement (a): that is a snapshot of the
+    steady flow, and the split continues the same steady flow at the fine spacing; the
+    run's state is set here (mps.run.simulate's `initial`), as a file arrangement holds
+    positions only. From rest the fluid barely moves in so short a run and the number
+    density does not settle (see SPLIT_RELAX_TIME). Returns the stored file at once if it
+    exists (unless `force`). `relax_time` and `carry_flow` exist for tests (a tiny run) and
+    for the measurement that chose SPLIT_RELAX_TIME.
     """
     split_count(box, n)
     given = Path(coarse) if coarse is not None else None
