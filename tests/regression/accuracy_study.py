@@ -14,7 +14,8 @@ The quick reference is an honest one at these times: its estimated error (Richar
 2.0) is 1.5e-4 RMS, 15 times below the smallest error held here; the at-particles floor
 (the spline's error on its 50 cells plus its level difference) is 2.2e-3 to 2.5e-3, and the
 MPS errors are 2.7 to 22 times above it (measured 2026-12-17, the best preset with the
-horizontal-anomaly buoyancy). Made in a temporary folder, it costs 4 to 11 s of the test's 25 to 45 s on this 2-core machine (shared load).
+horizontal-anomaly buoyancy). Made in a temporary folder, it costs 4 to 11 s of the test's
+25 to 45 s on this 2-core machine (shared load).
 
 The exact tier (`tests.regression.small_study`) catches every change at round-off; this
 tier is one-sided: an error may not grow, and an order may not fall, by more than its
