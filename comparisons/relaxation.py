@@ -62,6 +62,12 @@ STORED_FIELDS = ("x", "y", "u", "v", "p", "T", "kind")
 ROUTE_FULL, ROUTE_SPLIT = "full", "split"
 ROUTES = (ROUTE_FULL, ROUTE_SPLIT)
 SPLIT_FACTOR = 4  # fine particles per coarse one (2 x 2)
+# The largest count a missing arrangement is made for by the full route; larger ones are
+# split from the count a quarter of theirs. The full route's Benard run from the lattice
+# (the seed's method) stopped at N = 40,000 on a time-step collapse at t = 0.070 (step
+# 754, a particle at speed 1.4e4; 2026-12-17), and it cost 1216 s of CPU at N = 10,000
+# where the split route took 68 s.
+FULL_ROUTE_LARGEST = 10000
 # Length of the relaxing run of the split route, measured 2026-12-17 (diagnostics every
 # 2e-4; means over the 0.002 before each time), from the full route's arrangements:
 #                     625 -> 2500                 2500 -> 10000
@@ -495,4 +501,7 @@ def ensure_relaxed_arrangement(
     """
     if options.arrangement != "relaxed":
         return None
-    return make_relaxed_arrangement(scene, relaxed_count(scene, options), progress=progress)
+    n = relaxed_count(scene, options)
+    if n > FULL_ROUTE_LARGEST:
+        return make_split_arrangement(scene, n, progress=progress)
+    return make_relaxed_arrangement(scene, n, progress=progress)

@@ -18,6 +18,7 @@ from mps.arrangements import resolve
 from mps.io import KIND_FLUID, read_run
 from mps.options import MPSOptions
 from mps.particles import build_system
+from mps.scene import load_scene
 
 SHIPPED = relaxed.PACKAGE_DATA / "relaxed_1x1_N2500.nc"
 
@@ -142,3 +143,20 @@ def test_coarse_applies_to_the_split_route_only(capsys):
 def test_the_command_line_offers_the_routes_the_module_has():
     assert cli.ARRANGEMENT_ROUTES == relaxation.ROUTES
     assert cli.ARRANGEMENT_ROUTES[0] == relaxation.ROUTE_FULL  # the default
+
+
+def test_a_missing_large_arrangement_is_made_by_the_split_route(monkeypatch):
+    calls = []
+    monkeypatch.setattr(
+        relaxation, "make_relaxed_arrangement", lambda box, n, **kw: calls.append(("full", n))
+    )
+    monkeypatch.setattr(
+        relaxation, "make_split_arrangement", lambda box, n, **kw: calls.append(("split", n))
+    )
+    scene = load_scene("hot_blob")
+    largest = relaxation.FULL_ROUTE_LARGEST
+    for n in (largest, 4 * largest):
+        relaxation.ensure_relaxed_arrangement(
+            scene, MPSOptions(particles=n, arrangement="relaxed"), progress=False
+        )
+    assert calls == [("full", largest), ("split", 4 * largest)]
