@@ -33,6 +33,12 @@ from comparisons.plots import (
     style_unit_panel,
 )
 from comparisons.store import RunSpec
+from comparisons.studies.arrangement_routes import (
+    route_markdown,
+    route_rows,
+    route_specs,
+    route_statistics,
+)
 from comparisons.studies.common import (
     ARRANGEMENT_NAMES,
     FIGURE_TIMES,
@@ -230,7 +236,13 @@ def run_study(settings: StudySettings) -> StudyResult:
         metric_rows.append(values)
     metrics_csv = write_csv(out_dir / "arrangement_metrics.csv", metric_rows)
 
-    stats = arrangement_statistics(p.particles)
+    route_runs, route_failed = read_results(study.execute_specs(route_specs(scene)))
+    failed.update(route_failed)
+    routes = route_rows(route_runs, converged)
+    routes_csv = write_csv(out_dir / "arrangement_routes.csv", routes)
+    stats = arrangement_statistics(p.particles) + [
+        s for s in route_statistics() if not s.label.startswith("full route N=")
+    ]
     stats_csv = write_csv(out_dir / "arrangement_statistics.csv", arrangement_table(stats))
     figures.append(
         figure_arrangement_statistics(
@@ -253,11 +265,16 @@ def run_study(settings: StudySettings) -> StudyResult:
         plan=p,
         metric_rows=metric_rows,
         statistics=arrangement_table(stats),
+        routes=routes,
         wall_times={label: run_wall_time(ds) for label, ds in runs.items()},
     )
     markdown = _markdown(numbers, labels, metric_rows, command)
     return StudyResult(
-        "arrangement", markdown, figures, [mismatch_csv, metrics_csv, stats_csv], numbers
+        "arrangement",
+        markdown,
+        figures,
+        [mismatch_csv, metrics_csv, stats_csv, routes_csv],
+        numbers,
     )
 
 
@@ -293,8 +310,8 @@ def statistics_answer(rows: list[dict[str, Any]], particles: int) -> str:
 
 
 # The counts at which the relaxed arrangement's statistics are shown beside the regular
-# ones: the convergence study's default counts (all shipped).
-STATISTICS_COUNTS = (625, 2500, 10000)
+# ones: every shipped count.
+STATISTICS_COUNTS = (625, 2500, 10000, 40000)
 
 
 def arrangement_statistics(particles: int) -> list[Any]:
@@ -390,6 +407,8 @@ def _markdown(numbers: dict, labels: dict[str, str], metric_rows: list[dict], co
         *statistics_markdown(numbers["statistics"]),
         "",
         "![Arrangement statistics](fig_arrangement_statistics.png)",
+        "",
+        *route_markdown(numbers["routes"]),
     ]
     lines += failed_records_block(numbers["failed"])
     lines += [

@@ -533,3 +533,28 @@ def test_the_arrangement_effect_is_judged_against_the_two_runs_floors(monkeypatc
     assert last[625]["error_ratio_ab"] == pytest.approx(0.5)
     line = effect.answer_line(out)
     assert "seed's method" in line and "resolved at N = 625" in line
+
+
+def test_the_route_check_judges_the_split_route_by_two_full_builds():
+    from comparisons.studies import arrangement_routes as routes
+
+    t = f"error_t{routes.ERROR_TIMES[-1]:g}"
+
+    def row(method, arrangement, error):
+        return {"method": method, "arrangement": arrangement, t: error}
+
+    rows = []
+    for method in routes.METHODS:
+        rows += [
+            row(method, "full route N=2500", 0.010),
+            row(method, "full route, previous build N=2500", 0.012),  # spread 0.002
+            row(method, "split route N=2500", 0.011),  # gap 0.001: within
+            row(method, "full route N=10000", 0.004),
+            row(method, "split route N=10000", 0.007),  # gap 0.003: outside
+        ]
+    line = routes.route_answer(rows)
+    assert line.count("within the two full-route builds' spread") == len(routes.METHODS)
+    assert line.count("outside the two full-route builds' spread") == len(routes.METHODS)
+    specs = routes.route_specs(common.study_scene(common.OUTPUT_STEP))
+    # Both methods from every arrangement of the check, each at its own count.
+    assert len(specs) == 2 * len(routes.route_sources())
