@@ -10,7 +10,10 @@ the seed's method and with the best preset, give per method, count and seed time
   the reference's cells, and its floor, the root sum of squares of the two runs'
   interpolation floors (each the interpolator's own error on the initial field at that
   count and arrangement): a difference within FLOOR_MARGIN of it is not resolved;
-- the verdict "(a) and (b) differ" when the difference is resolved.
+- the verdict "(a) and (b) differ" when the difference is resolved;
+- the same question at the particles: the gap between (a)'s and (b)'s at-particles errors
+  against FLOOR_MARGIN x the root sum of squares of their at-particles floors (that floor
+  does not grow as N falls, so this is the sharper test at small N).
 
 Every number comes from the convergence study's stored runs.
 """
@@ -74,7 +77,14 @@ def effect_rows(
                         floors.append(found["interpolation_floor_rms"])
                 difference = differences.get(t, math.nan)
                 floor = math.sqrt(sum(f * f for f in floors)) if len(floors) == 2 else math.nan
+                at_floor = math.hypot(row["floor_relaxed"], row["floor_lattice"])
+                at_gap = abs(row["error_relaxed"] - row["error_lattice"])
                 row.update(
+                    error_gap_ab=at_gap,
+                    error_gap_floor=at_floor,
+                    error_gap_resolved=bool(
+                        math.isfinite(at_gap) and at_gap > FLOOR_MARGIN * at_floor
+                    ),
                     difference_ab=difference,
                     difference_floor=floor,
                     resolved=bool(math.isfinite(difference) and difference > FLOOR_MARGIN * floor),
@@ -85,31 +95,37 @@ def effect_rows(
 
 
 def answer_line(rows: list[dict[str, Any]]) -> str:
-    """The one-line answer: per method, the (a)-(b) difference at the last time over N."""
+    """The one-line answer: per method, at the last time, over N: the (a)-(b) field
+    difference and the gap of their at-particles errors, each against its floor, and the
+    counts where a run of the pair stopped."""
     t = ERROR_TIMES[-1]
     parts = []
     for method in dict.fromkeys(r["method"] for r in rows):
-        mine = [r for r in rows if r["method"] == method and r["time"] == t]
-        mine = [r for r in mine if math.isfinite(r["difference_ab"])]
+        every = [r for r in rows if r["method"] == method and r["time"] == t]
+        mine = [r for r in every if math.isfinite(r["difference_ab"])]
+        missing = [r["particles"] for r in every if not math.isfinite(r["difference_ab"])]
+        stopped = f"; no (a)/(b) pair at N = {format_counts(missing)} (a run stopped)"
         if not mine:
-            parts.append(f"{method}: no (a)/(b) pair completed")
+            parts.append(f"{method}: no (a)/(b) pair completed" + stopped)
             continue
-        resolved = [r["particles"] for r in mine if r["resolved"]]
+        counts = format_counts(r["particles"] for r in mine)
         values = " / ".join(format_number(r["difference_ab"]) for r in mine)
         ratios = " / ".join(format_number(r["error_ratio_ab"], ".2f") for r in mine)
-        counts = format_counts(r["particles"] for r in mine)
-        where = (
-            "resolved at every N"
-            if len(resolved) == len(mine)
-            else f"resolved at N = {format_counts(resolved)}"
-            if resolved
-            else "within its floor at every N"
-        )
         parts.append(
-            f"{method}: (a)-(b) RMS difference of T {values} at N = {counts} ({where}); "
-            f"error (a) / error (b) {ratios}"
+            f"{method}: (a)-(b) RMS difference of T {values} at N = {counts} "
+            f"({_where(mine, 'resolved')}); at the particles, error (a) / error (b) {ratios} "
+            f"({_where(mine, 'error_gap_resolved')})" + (stopped if missing else "")
         )
     return f"At t = {t:g}: " + "; ".join(parts) + "."
+
+
+def _where(rows: list[dict[str, Any]], flag: str) -> str:
+    resolved = [r["particles"] for r in rows if r[flag]]
+    if len(resolved) == len(rows):
+        return "resolved at every N"
+    if resolved:
+        return f"resolved at N = {format_counts(resolved)} only"
+    return "within its floor at every N"
 
 
 def figure_arrangement_effect(rows: list[dict[str, Any]], out: Path, command: str) -> Path:
@@ -171,8 +187,8 @@ def markdown_block(rows: list[dict[str, Any]], figure_name: str, table_name: str
         "at-particles RMS error of T against the converged reference (its floor beside it).",
         "",
         "| method | N | t | (a)-(b) | floor | resolved | err (a) relaxed | err (b) lattice "
-        "| err jitter | at-particles floor | (a) / (b) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| err jitter | at-particles floor | (a) / (b) | gap resolved at the particles |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
@@ -180,7 +196,8 @@ def markdown_block(rows: list[dict[str, Any]], figure_name: str, table_name: str
             f"| {format_number(r['difference_ab'])} | {format_number(r['difference_floor'])} "
             f"| {'yes' if r['resolved'] else 'no'} | {format_number(r['error_relaxed'])} "
             f"| {format_number(r['error_lattice'])} | {format_number(r['error_jitter'])} "
-            f"| {format_number(r['floor_lattice'])} | {format_number(r['error_ratio_ab'], '.2f')} |"
+            f"| {format_number(r['floor_lattice'])} | {format_number(r['error_ratio_ab'], '.2f')} "
+            f"| {'yes' if r['error_gap_resolved'] else 'no'} |"
         )
     lines += [
         "",
