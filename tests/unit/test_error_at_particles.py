@@ -342,7 +342,7 @@ def test_convergence_rows_carry_the_at_particles_error_and_fit_it(tmp_path):
     )
     assert figure.stat().st_size > 0
     data = conv.ConvergenceData(
-        conv.plan(True), [mps, grid], {}, {}, {}, tmp_path, reference, rows, conv.orders(rows), []
+        conv.plan(True), [mps, grid], {}, {}, {}, tmp_path, reference, rows, conv.orders(rows)
     )
     markdown = conv._markdown(data, "test")
     assert "| RMS (at-particles) | its floor | resolved |" in markdown
