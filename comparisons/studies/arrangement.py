@@ -240,9 +240,7 @@ def run_study(settings: StudySettings) -> StudyResult:
     failed.update(route_failed)
     routes = route_rows(route_runs, converged)
     routes_csv = write_csv(out_dir / "arrangement_routes.csv", routes)
-    stats = arrangement_statistics(p.particles) + [
-        s for s in route_statistics() if not s.label.startswith("full route N=")
-    ]
+    stats = arrangement_statistics(p.particles) + route_statistics()
     stats_csv = write_csv(out_dir / "arrangement_statistics.csv", arrangement_table(stats))
     figures.append(
         figure_arrangement_statistics(

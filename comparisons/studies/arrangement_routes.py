@@ -56,8 +56,12 @@ def route_specs(scene: Scene) -> dict[str, RunSpec]:
 
 
 def route_statistics() -> list[ArrangementStatistics]:
-    """The statistics of every arrangement of the check, labelled as in `route_sources`."""
-    return [measure_arrangement(a, n, label=k) for k, (n, a) in route_sources().items()]
+    """The statistics of the check's own files (the split route's and the previous full
+    build), labelled as in `route_sources`; the shipped full-route files are measured with
+    the other arrangements the studies use."""
+    return [
+        measure_arrangement(str(p), n, label=k) for k, (n, p) in ROUTE_FILES.items() if p.is_file()
+    ]
 
 
 def build_wall_time(source: str) -> float:
@@ -149,7 +153,3 @@ def route_markdown(rows: list[dict[str, Any]]) -> list[str]:
         "wall time is the file's own record (on this shared machine, under other jobs' load).",
     ]
     return lines
-
-
-def route_check_available() -> bool:
-    return all(Path(p).is_file() for _, p in ROUTE_FILES.values())
