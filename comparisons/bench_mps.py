@@ -5,7 +5,8 @@ time of one product with the step's own pressure matrix and the step time as
 a multiple of it; the pressure solve's CG iterations per step, its CPU (set-up + solve)
 per step in such products, the CPU of one AMG build and the rebuilds in the measured
 steps; Numba compile time cold (empty cache, in a subprocess) and cached; the full
-hot_blob run at N = 2500. Results go to mps.md and mps.csv.
+hot_blob run at N = 2500. Each for the seed's method and the best preset (mps.presets,
+METHODS), whose targets (issue 18) are the ones judged. Results go to mps.md and mps.csv.
 Timings are wall times on whatever else the machine is running; the load
 average at the start and end is recorded beside them.
 """
@@ -53,12 +54,26 @@ def _load() -> float:
         return math.nan
 
 
+# The named methods measured (mps.presets); the targets are judged on the best preset's rows.
+METHODS = ("seed", "best")
+TARGET_METHOD = "best"
+# Issue 18's targets: a 40,000 step in its own PPE matrix-vector products; step-time growth
+# from 10,000 to 160,000 as a power of N; hot_blob N = 2500 to t = 0.005 in seconds.
+TARGET_STEP_MATVECS = 80
+TARGET_GROWTH = 1.15
+TARGET_FULL_RUN_S = 3.0
+
+
+def _options(method: str, **values) -> MPSOptions:
+    return MPSOptions.from_dict({"method": method, **values})
+
+
 # Max speed of hot_blob over most of its run (measured 120-170 at N = 2500): the benchmark
 # steps use the Courant step at that speed, as a real run does, rather than the start-up step.
 TYPICAL_SPEED = 150.0
 
 
-def measure_steps(n: int, steps: int, warmup: int = 2) -> dict[str, float]:
+def measure_steps(n: int, steps: int, warmup: int = 2, method: str = "seed") -> dict[str, float]:
     """Per-step phase times of hot_blob at N = n, from rest after `warmup` steps.
 
     dt = min(stable dt, C l0 / TYPICAL_SPEED). The AMG set-up of the warm-up steps is
@@ -67,7 +82,7 @@ def measure_steps(n: int, steps: int, warmup: int = 2) -> dict[str, float]:
     """
     from mps.run import prepare
 
-    stepper = prepare(load_scene("hot_blob"), MPSOptions(particles=n))
+    stepper = prepare(load_scene("hot_blob"), _options(method, particles=n))
     state = stepper.initial_state()
     typical_dt = stepper.options.courant * stepper.system.l0 / TYPICAL_SPEED
     for _ in range(warmup):
@@ -101,6 +116,7 @@ def measure_steps(n: int, steps: int, warmup: int = 2) -> dict[str, float]:
     matvec = float(np.median(walls))
     matvec_cpu = float(np.median(cpus))
     row = {
+        "method": method,
         "particles": n,
         "total_particles": stepper.system.n_total,
         "ppe_unknowns": A.shape[0],
@@ -188,16 +204,17 @@ def compile_times() -> tuple[float, float]:
     return cold, _probe_seconds(env)
 
 
-def full_run(n: int = 2500) -> dict[str, float]:
+def full_run(n: int = 2500, method: str = "seed") -> dict[str, float]:
     from mps.run import run_mps
 
     scene = load_scene("hot_blob")
-    run_mps(scene, MPSOptions(particles=400, max_steps=2), progress=False)  # compiled
+    run_mps(scene, _options(method, particles=400, max_steps=2), progress=False)  # compiled
     t0 = time.perf_counter()
     c0 = time.process_time()
-    ds = run_mps(scene, MPSOptions(particles=n), progress=False)
+    ds = run_mps(scene, _options(method, particles=n), progress=False)
     wall = time.perf_counter() - t0
     return {
+        "method": method,
         "wall_s": wall,
         "cpu_s": time.process_time() - c0,
         "steps": int(ds.attrs["steps"]),
@@ -215,8 +232,8 @@ def run_bench(out_dir: Path, quick: bool = False) -> Path:
     counts = [2500, 10000, 40000] + ([] if quick else [160000])
     steps = {2500: 20, 10000: 10, 40000: 5, 160000: 3}
     cold, cached = compile_times()
-    rows = [measure_steps(n, steps[n]) for n in counts]
-    run = full_run()
+    rows = [measure_steps(n, steps[n], method=m) for m in METHODS for n in counts]
+    runs = {m: full_run(method=m) for m in METHODS}
     viscous = [measure_viscosity(n, pr) for n in (2500, 10000) for pr in VISCOSITY_PRANDTL]
     load_end = _load()
     csv_path = out_dir / "mps.csv"
@@ -224,26 +241,31 @@ def run_bench(out_dir: Path, quick: bool = False) -> Path:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    by_n = {r["particles"]: r for r in rows}
     top = counts[-1]
-    growth = math.log(by_n[top]["step_s"] / by_n[10000]["step_s"]) / math.log(top / 10000)
-    growth_cpu = math.log(by_n[top]["step_cpu_s"] / by_n[10000]["step_cpu_s"]) / math.log(
-        top / 10000
-    )
+    growth: dict[str, tuple[float, float]] = {}
+    for m in METHODS:
+        by = {r["particles"]: r for r in rows if r["method"] == m}
+        growth[m] = tuple(
+            math.log(by[top][key] / by[10000][key]) / math.log(top / 10000)
+            for key in ("step_s", "step_cpu_s")
+        )
+    target = {r["particles"]: r for r in rows if r["method"] == TARGET_METHOD}
+    run = runs[TARGET_METHOD]
+    seed_40k = next(r for r in rows if r["method"] == "seed" and r["particles"] == 40000)
     lines = [
         "# MPS core benchmark: hot_blob",
         "",
         f"Load average (1 min) at start {load_start:.2f}, at end {load_end:.2f} on "
         f"{os.cpu_count()} cores; wall times, so a loaded machine inflates them.",
         "",
-        "| N | particles (all) | PPE nnz | step (s) | steps/s | PPE its | matvec (ms) | "
+        "| method | N | particles (all) | PPE nnz | step (s) | steps/s | PPE its | matvec (ms) | "
         "step / matvec | " + " | ".join(p.replace("_", " ") for p in PHASES) + " | other |",
-        "|" + "---|" * (9 + len(PHASES)),
+        "|" + "---|" * (10 + len(PHASES)),
     ]
     for r in rows:
         phases = " | ".join(f"{1e3 * r[f'{p}_s']:.1f}" for p in PHASES)
         lines.append(
-            f"| {r['particles']} | {r['total_particles']} | {r['ppe_nonzeros']} | "
+            f"| {r['method']} | {r['particles']} | {r['total_particles']} | {r['ppe_nonzeros']} | "
             f"{r['step_s']:.4f} | {r['steps_per_s']:.2f} | {r['ppe_iterations_mean']:.1f} | "
             f"{1e3 * r['matvec_s']:.3f} | {r['step_in_matvecs']:.0f} | {phases} | "
             f"{1e3 * r['other_s']:.1f} |"
@@ -252,13 +274,14 @@ def run_bench(out_dir: Path, quick: bool = False) -> Path:
         "",
         "Phase columns are milliseconds per step (wall).",
         "",
-        "| N | step CPU (s) | matvec CPU (ms) | step / matvec (CPU) | PPE its | "
+        "| method | N | step CPU (s) | matvec CPU (ms) | step / matvec (CPU) | PPE its | "
         "PPE solve / matvec (CPU) | AMG set-up (ms, matvecs) | AMG rebuilds in the steps | "
         + " | ".join(p.replace("_", " ") for p in PHASES)
         + " | other |",
-        "|" + "---|" * (9 + len(PHASES)),
+        "|" + "---|" * (10 + len(PHASES)),
         *(
-            f"| {r['particles']} | {r['step_cpu_s']:.4f} | {1e3 * r['matvec_cpu_s']:.3f} | "
+            f"| {r['method']} | {r['particles']} | {r['step_cpu_s']:.4f} | "
+            f"{1e3 * r['matvec_cpu_s']:.3f} | "
             f"{r['step_in_matvecs_cpu']:.0f} | {r['ppe_iterations_mean']:.1f} | "
             f"{r['ppe_in_matvecs_cpu']:.1f} | {1e3 * r['amg_build_cpu_s']:.1f} "
             f"({r['amg_build_in_matvecs_cpu']:.0f}) | {r['ppe_rebuilds']} of "
@@ -276,23 +299,31 @@ def run_bench(out_dir: Path, quick: bool = False) -> Path:
         "",
         "## Targets",
         "",
-        "| target | measured | met |",
-        "|---|---|---|",
-        f"| step time grows no faster than N^1.1 from 10,000 to {top:,} | N^{growth:.2f} | "
-        f"{'yes' if growth <= 1.1 else 'no'} |",
-        f"| the same on CPU time | N^{growth_cpu:.2f} | {'yes' if growth_cpu <= 1.1 else 'no'} |",
-        f"| a 40,000 step costs <= 50 PPE matvecs | {by_n[40000]['step_in_matvecs']:.0f} | "
-        f"{'yes' if by_n[40000]['step_in_matvecs'] <= 50 else 'no'} |",
-        f"| the same on CPU time | {by_n[40000]['step_in_matvecs_cpu']:.0f} | "
-        f"{'yes' if by_n[40000]['step_in_matvecs_cpu'] <= 50 else 'no'} |",
-        f"| (of which the PPE set-up + solve, CPU) | {by_n[40000]['ppe_in_matvecs_cpu']:.0f} | - |",
-        f"| hot_blob N = 2500 to t = 0.005 under 5 s after compilation | {run['wall_s']:.1f} s "
-        f"({run['steps']} steps, mean PPE iterations {run['ppe_iterations_mean']:.1f}, "
-        f"{run['amg_rebuilds']} AMG builds, largest PPE residual "
-        f"{run['ppe_residual_max']:.1e}) | "
-        f"{'yes' if run['wall_s'] < 5.0 else 'no'} |",
-        f"| the same on CPU time | {run['cpu_s']:.1f} s | "
-        f"{'yes' if run['cpu_s'] < 5.0 else 'no'} |",
+        f"Judged on the {TARGET_METHOD} preset's rows (issue 18); the seed's method beside it.",
+        "",
+        "| target | measured | seed's method | met |",
+        "|---|---|---|---|",
+        f"| step time grows no faster than N^{TARGET_GROWTH} from 10,000 to {top:,} | "
+        f"N^{growth[TARGET_METHOD][0]:.2f} | N^{growth['seed'][0]:.2f} | "
+        f"{'yes' if growth[TARGET_METHOD][0] <= TARGET_GROWTH else 'no'} |",
+        f"| the same on CPU time | N^{growth[TARGET_METHOD][1]:.2f} | N^{growth['seed'][1]:.2f} | "
+        f"{'yes' if growth[TARGET_METHOD][1] <= TARGET_GROWTH else 'no'} |",
+        f"| a 40,000 step costs <= {TARGET_STEP_MATVECS} of its own PPE matvecs | "
+        f"{target[40000]['step_in_matvecs']:.0f} | "
+        f"{seed_40k['step_in_matvecs']:.0f} | "
+        f"{'yes' if target[40000]['step_in_matvecs'] <= TARGET_STEP_MATVECS else 'no'} |",
+        f"| the same on CPU time | {target[40000]['step_in_matvecs_cpu']:.0f} | - | "
+        f"{'yes' if target[40000]['step_in_matvecs_cpu'] <= TARGET_STEP_MATVECS else 'no'} |",
+        f"| (of which the PPE set-up + solve, CPU) | {target[40000]['ppe_in_matvecs_cpu']:.0f} "
+        "| - | - |",
+        f"| hot_blob N = 2500 to t = 0.005 at most {TARGET_FULL_RUN_S:g} s after compilation | "
+        f"{run['wall_s']:.1f} s ({run['steps']} steps, mean PPE iterations "
+        f"{run['ppe_iterations_mean']:.1f}, {run['amg_rebuilds']} AMG builds, largest PPE "
+        f"residual {run['ppe_residual_max']:.1e}) | {runs['seed']['wall_s']:.1f} s "
+        f"({runs['seed']['steps']} steps) | "
+        f"{'yes' if run['wall_s'] <= TARGET_FULL_RUN_S else 'no'} |",
+        f"| the same on CPU time | {run['cpu_s']:.1f} s | {runs['seed']['cpu_s']:.1f} s | "
+        f"{'yes' if run['cpu_s'] <= TARGET_FULL_RUN_S else 'no'} |",
         "",
         "## The implicit viscous solve (rayleigh_taylor, hexagonal lattice, from rest)",
         "",

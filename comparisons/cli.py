@@ -30,8 +30,11 @@ from mps.options import (
     LAPLACIANS,
     MIXED_WEIGHT_DEFAULT,
     PPE_SOURCES,
+    RELAXATION_REFERENCE_COURANT,
+    RELAXATION_SCALINGS,
     SHIFTING_COEFFICIENT_DEFAULT,
     SHIFTINGS,
+    SOLVES,
 )
 from mps.presets import PRESETS
 
@@ -55,6 +58,7 @@ MPS_FLAGS = {
     "re_gradient": "re_gradient",
     "ppe_source": "ppe_source",
     "ppe_relaxation": "ppe_relaxation",
+    "ppe_relaxation_scaling": "ppe_relaxation_scaling",
     "ppe_mixed_weight": "ppe_mixed_weight",
     "ppe_compressibility": "ppe_compressibility",
     "gradient": "gradient",
@@ -67,6 +71,9 @@ MPS_FLAGS = {
     "courant": "courant",
     "linear_solver": "linear_solver",
     "tolerance": "tolerance",
+    "ppe_tolerance": "ppe_tolerance",
+    "viscosity_tolerance": "viscosity_tolerance",
+    "diffusion_tolerance": "diffusion_tolerance",
     "checkpoint_every": "checkpoint_every",
     "max_steps": "max_steps",
 }
@@ -381,6 +388,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--ppe-relaxation", type=float, help="relaxation of the density source (0, 1] [0.2]"
     )
     m.add_argument(
+        "--ppe-relaxation-scaling",
+        choices=list(RELAXATION_SCALINGS),
+        help="the density source's relaxation gamma per step, or times (dt / dt_ref)^k, k = 1 "
+        f"(per-time) or 2 (fixed-stiffness), dt_ref the step at Courant "
+        f"{RELAXATION_REFERENCE_COURANT} [per-step]",
+    )
+    m.add_argument(
         "--ppe-mixed-weight",
         type=float,
         help=f"gamma of the mixed source, [0, 1] [{MIXED_WEIGHT_DEFAULT}]",
@@ -404,6 +418,12 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--courant", type=float, help="Courant number in (0, 1] [0.2]")
     m.add_argument("--linear-solver", help="cg-amg | cg-ilu | direct")
     m.add_argument("--tolerance", type=float, help="relative residual of the linear solves")
+    for solve in SOLVES:
+        m.add_argument(
+            f"--{solve}-tolerance",
+            type=float,
+            help=f"relative residual of the {solve} solve [--tolerance]",
+        )
     m.add_argument("--checkpoint-every", type=int, help="write a checkpoint every K steps")
     m.add_argument("--max-steps", type=int, help="stop after this many steps (smoke tests)")
     m.add_argument("--resume", action="store_true", help="continue from the run's checkpoint")

@@ -25,7 +25,6 @@ instead of RELAXED_END_TIME from rest.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import tempfile
@@ -35,7 +34,7 @@ import numpy as np
 import xarray as xr
 from scipy.spatial import cKDTree
 
-from mps.arrangements import relaxed_count, resolve, square_counts
+from mps.arrangements import file_sha256, relaxed_count, resolve, square_counts
 from mps.io import KIND_FLUID, particle_dataset, read_run, scene_of, write_run
 from mps.options import MPSOptions, OptionsError
 from mps.particles import build_system
@@ -398,10 +397,6 @@ def write_split_start(box: Scene, n: int, coarse: xr.Dataset, path: Path, seed: 
     return write_run(ds, path)
 
 
-def sha256_of(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def make_split_arrangement(
     box: Scene,
     n: int,
@@ -463,7 +458,7 @@ def make_split_arrangement(
         + ("with its velocity and temperature" if carry_flow else "from rest"),
         relaxed_end_time=float(relax_time),
         relaxed_coarse_file=str(coarse),
-        relaxed_coarse_sha256=sha256_of(coarse),
+        relaxed_coarse_sha256=file_sha256(coarse),
         relaxed_coarse_command=str(coarse_ds.attrs.get("relaxed_command", "")),
         relaxed_split_seed=int(seed),
         relaxed_split_jitter=SPLIT_JITTER,

@@ -185,7 +185,12 @@ def arrangement_sha256(scene: Scene, options: MPSOptions) -> str | None:
     path = arrangement_file(scene, options)
     if path is None or not path.is_file():
         return None
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+    return file_sha256(path)
+
+
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 of a file's content (hex)."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def resolve(scene: Scene, options: MPSOptions) -> Arrangement:

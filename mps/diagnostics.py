@@ -20,10 +20,11 @@ def state_diagnostics(stepper: Stepper, state: State, names: tuple[str, ...]) ->
     area = s.particle_area
     out: dict[str, float] = {}
     speed2 = state.u * state.u + state.v * state.v
+    vrms = float(np.sqrt(speed2.mean())) if speed2.size else 0.0
     if "kinetic_energy" in names:
         out["kinetic_energy"] = float(0.5 * speed2.sum() * area)
     if "vrms" in names:
-        out["vrms"] = float(np.sqrt(speed2.mean()))
+        out["vrms"] = vrms
     if "max_speed" in names:
         out["max_speed"] = float(np.sqrt(speed2.max()))
     # The mean velocity over the fluid of a closed box is zero for the exact flow (the
@@ -31,7 +32,6 @@ def state_diagnostics(stepper: Stepper, state: State, names: tuple[str, ...]) ->
     # velocity field is from conserving volume; a flux such as 1 + <v T> carries that bias.
     for name, component in (("mean_u_over_vrms", state.u), ("mean_v_over_vrms", state.v)):
         if name in names:
-            vrms = float(np.sqrt(speed2.mean()))
             out[name] = float(component.mean()) / vrms if vrms > 0.0 else 0.0
     if "heat_content" in names:
         out["heat_content"] = float(state.T.sum() * area)

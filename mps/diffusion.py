@@ -152,6 +152,8 @@ def diffuse(
         return out
     L, diag = stepper._fluid_laplacian(hood)
     alpha = dt * diffusivity
+    # phase "viscosity_solve" or "diffusion_solve": the solve's own tolerance option.
+    tolerance = stepper.options.solve_tolerance(phase.removesuffix("_solve"))
     with stepper.timer.phase(phase):
         nf = L.shape[0]
         # Ghost values are sign * (mirror @ phi) + offset, taken implicitly: the matrix
@@ -191,22 +193,20 @@ def diffuse(
             # IMPLICIT_EXTRAPOLATE).
             rhs if guess is None else guess,
             inv_diag,
-            stepper.options.tolerance,
+            tolerance,
             # An absolute floor at the solution's scale: a component that is only
             # round-off (|rhs| ~ 1e-13 beside a speed of 100) cannot reach rtol relative
             # to itself, and BiCGSTAB broke down there (info -10: scipy's breakdown tests
             # are absolute, eps^2, 2026-12-14). IMPLICIT_FLOOR keeps the floor below
             # rtol |rhs| unless the component is under 1e-3 of the field's scale, so
             # ordinary solves stop where they did.
-            IMPLICIT_FLOOR
-            * stepper.options.tolerance
-            * solution_scale(phi, ghost_offset, source, dt, scale, nf),
+            IMPLICIT_FLOOR * tolerance * solution_scale(phi, ghost_offset, source, dt, scale, nf),
             IMPLICIT_MAXITER,
         )
         stepper.implicit_iterations[phase] = iterations
         if info != 0:
             raise ImplicitSolveError(
                 f"{phase}: BiCGSTAB did not reach the relative residual "
-                f"{stepper.options.tolerance} in {iterations} iterations (info {info})"
+                f"{tolerance} in {iterations} iterations (info {info})"
             )
     return out

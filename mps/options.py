@@ -59,6 +59,19 @@ SHIFTINGS = ("none", "fickian")  # particle shifting after the correction (Lind 
 # How buoyancy enters the momentum equation (mps.buoyancy): the seed's full Pr Ra (T - B C),
 # or its horizontal anomaly (less its horizontal mean at each height, a pure pressure term).
 BUOYANCY_FORMS = ("full", "horizontal-anomaly")
+# How the density source's relaxation gamma follows the time step (mps.ppe_sources.rhs_density),
+# name -> the power k of gamma x min(1, dt / dt_ref)^k, dt_ref the step at
+# RELAXATION_REFERENCE_COURANT. per-step (k = 0), the seed's: each step removes gamma of the
+# deviation whatever dt is, so the pressure per unit deviation, gamma / dt^2, grows as 1/dt^2
+# and the correction velocity grad q / dt as 1/dt. per-time (k = 1): the deviation relaxes at
+# a rate per unit time. fixed-stiffness (k = 2): the pressure per unit deviation is that of the
+# reference step whatever dt is, so a shorter step resolves the same pressure response.
+RELAXATION_SCALINGS = {"per-step": 0, "per-time": 1, "fixed-stiffness": 2}
+# The Courant number at which "per-time" gives the seed's gamma: the seed's own 0.2.
+RELAXATION_REFERENCE_COURANT = 0.2
+# The linear solves that have their own tolerance option (<solve>_tolerance, default
+# `tolerance`): the pressure equation and the implicit viscosity and heat-diffusion steps.
+SOLVES = ("ppe", "viscosity", "diffusion")
 
 
 class OptionsError(ValueError):
@@ -101,6 +114,7 @@ class MPSOptions:
     # relaxation coefficient 0.2). Measured on hot_blob, N = 2500, lattice: 1.0 and 0.5
     # blow up within 40 and 150 steps (growing even-odd pressure oscillation); 0.2 runs.
     ppe_relaxation: float = 0.2
+    ppe_relaxation_scaling: str = "per-step"  # RELAXATION_SCALINGS
     # gamma and alpha of the "mixed" source (Tanaka & Masunaga 2010). alpha is nondimensional:
     # the pressure matrix gains alpha / l0^2 on its diagonal (q = dt^2 p units), i.e.
     # alpha = (l0 / (c dt))^2 for an artificial sound speed c. Defaults: see above.
@@ -116,7 +130,10 @@ class MPSOptions:
     diffusion: str = "implicit"
     courant: float = 0.2
     linear_solver: str = "cg-amg"
-    tolerance: float = 1.0e-8  # relative residual of every linear solve
+    tolerance: float = 1.0e-8  # relative residual of every linear solve not set below
+    ppe_tolerance: float | None = None  # the pressure solve's (None: tolerance)
+    viscosity_tolerance: float | None = None  # the implicit viscosity solves' (None: tolerance)
+    diffusion_tolerance: float | None = None  # the implicit diffusion solve's (None: tolerance)
     checkpoint_every: int = 0  # steps; 0 = off
     max_steps: int | None = None  # stop early (smoke tests)
 
@@ -163,6 +180,7 @@ class MPSOptions:
         relax = _number("ppe_relaxation", self.ppe_relaxation)
         if not 0.0 < relax <= 1.0:
             raise _err("ppe_relaxation", relax, "must be in (0, 1]")
+        _choice("ppe_relaxation_scaling", self.ppe_relaxation_scaling, list(RELAXATION_SCALINGS))
         weight = _number("ppe_mixed_weight", self.ppe_mixed_weight)
         if not 0.0 <= weight <= 1.0:
             raise _err("ppe_mixed_weight", weight, "must be in [0, 1]")
@@ -180,9 +198,12 @@ class MPSOptions:
         if not 0.0 < c <= 1.0:
             raise _err("courant", c, "must be in (0, 1]")
         _choice("linear_solver", self.linear_solver, LINEAR_SOLVERS)
-        tol = _number("tolerance", self.tolerance)
-        if not 0.0 < tol < 1.0:
-            raise _err("tolerance", tol, "must be in (0, 1) (a relative residual)")
+        for key in ("tolerance", *(f"{solve}_tolerance" for solve in SOLVES)):
+            tol = getattr(self, key)
+            if tol is None and key != "tolerance":
+                continue
+            if not 0.0 < _number(key, tol) < 1.0:
+                raise _err(key, tol, "must be in (0, 1) (a relative residual)")
         _integer("checkpoint_every", self.checkpoint_every, 0)
         if self.max_steps is not None:
             _integer("max_steps", self.max_steps, 1)
@@ -194,6 +215,11 @@ class MPSOptions:
         if self.particles is None and self.spacing is None:
             return DEFAULT_PARTICLES
         return self.particles
+
+    def solve_tolerance(self, solve: str) -> float:
+        """The relative residual of linear solve `solve` (one of SOLVES)."""
+        own = getattr(self, f"{solve}_tolerance")
+        return self.tolerance if own is None else own
 
     @property
     def arrangement_is_file(self) -> bool:

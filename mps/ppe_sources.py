@@ -7,10 +7,13 @@ the matched matrix (MATCHED_POWER) and see the ghosts at rest (velocities_walls_
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from mps.arrangements import lattice_neighbourhood
 from mps.kernels import operators as ops
+from mps.options import RELAXATION_REFERENCE_COURANT, RELAXATION_SCALINGS
 from mps.particles import DIMENSION, ParticleSystem
 
 # The velocity PPE sources' matrix: pair weight w(r) / r^MATCHED_POWER at r_e(gradient), the
@@ -53,10 +56,35 @@ def velocities_walls_at_rest(stepper, u: np.ndarray, v: np.ndarray):
 
 
 def rhs_density(stepper, state, hood, x, y, dist, n_star, u_star, v_star, dt) -> np.ndarray:
-    """gamma (n* - n0)/n0 (the seed's source; independent of dt, so a short step gets the
-    same q = dt^2 p and the correction grad q / dt grows as 1/dt)."""
+    """gamma (n* - n0)/n0, the seed's source, gamma from `relaxation`.
+
+    Why the seed's method gets worse as its step shrinks: with gamma fixed per step (the
+    seed's "per-step") a short step gets the same q = dt^2 p, so the pressure per unit
+    deviation grows as 1/dt^2 and the correction velocity grad q / dt as 1/dt. Measured on
+    hot_blob at t = 0.005, at-particles RMS error of T against the 200/400/800 reference
+    (2026-12-17; the stability study's Courant sweep, make compare FULL=1), Courant 0.2 ->
+    0.05: the seed's method from the lattice at N = 2500 0.048 -> 0.227; the corrected
+    gradient + shifting from the jittered lattice 0.0069 -> 0.0175 (N = 2500). "per-time"
+    (gamma ~ dt) cures N = 2500 (0.0071 -> 0.0053) but not N = 10,000 (0.0019 -> 0.0052):
+    its pressure per unit deviation still grows as 1/dt. "fixed-stiffness" (gamma ~ dt^2)
+    keeps it at the reference step's: 0.0071 -> 0.0053 at 2500, 0.0019 -> 0.0020 (Courant
+    0.1) at 10,000.
+    """
     n0 = stepper.system.constants.n0_gradient
-    return stepper.options.ppe_relaxation * (n_star - n0) / n0
+    return relaxation(stepper, state, dt) * (n_star - n0) / n0
+
+
+def relaxation(stepper, state, dt: float) -> float:
+    """gamma of the density source this step: ppe_relaxation x min(1, dt / dt_ref)^k, k of
+    option ppe_relaxation_scaling (mps.options.RELAXATION_SCALINGS)."""
+    options = stepper.options
+    gamma = options.ppe_relaxation
+    power = RELAXATION_SCALINGS[options.ppe_relaxation_scaling]
+    if power:
+        reference = stepper.stable_dt(state, courant=RELAXATION_REFERENCE_COURANT)
+        if math.isfinite(reference) and reference > 0.0:
+            gamma *= min(1.0, dt / reference) ** power
+    return gamma
 
 
 def hs_rate(stepper, hood, x, y, dist, u, v) -> np.ndarray:

@@ -17,6 +17,15 @@
   (tests/verification/test_mps_buoyancy.py). It does not change the Rayleigh-Taylor
   overturn: first vrms maximum 0.00687 at t = 132.5 against 0.00684 at 130.5 (N = 625,
   hex), both about twice the converged 0.00312 (reports/composition.md).
+  The density source's relaxation is "fixed-stiffness" (mps.ppe_sources.rhs_density:
+  the seed's per-step gamma makes the error grow as the step shrinks) and the Courant
+  number 0.1, the largest whose hot_blob error at t = 0.005 is within 10 % of Courant
+  0.05's at N = 2,500 and 10,000 (jittered lattice: 1.07 and 0.84 times it; lattice at
+  2,500: 1.06; at Courant 0.2, 1.34 at 2,500). The linear-solve tolerances are the
+  largest whose change to T at t = 0.005 (N = 2,500, against every solve at 1e-12) stays
+  below 1 % of the at-particles floor, 7.1e-5: PPE 1e-5 (RMS change 1.4e-7; 1e-4 gives
+  9.9e-7), viscosity 1e-7 (2.0e-7; 1e-6 gives 7.5e-7), diffusion 1e-7 (2.2e-7; 1e-6 gives
+  7.5e-6); all three together 3.7e-7. Measured 2026-12-17 (issue 18 note).
 
 A preset is sugar for its option values: MPSOptions.from_dict({"method": "best", ...})
 is the options of the preset updated with the other keys given (flags override the
@@ -32,7 +41,16 @@ from typing import Any
 
 PRESETS: dict[str, dict[str, Any]] = {
     "seed": {},
-    "best": {"gradient": "corrected", "shifting": "fickian", "buoyancy": "horizontal-anomaly"},
+    "best": {
+        "gradient": "corrected",
+        "shifting": "fickian",
+        "buoyancy": "horizontal-anomaly",
+        "ppe_relaxation_scaling": "fixed-stiffness",
+        "courant": 0.1,
+        "ppe_tolerance": 1e-5,
+        "viscosity_tolerance": 1e-7,
+        "diffusion_tolerance": 1e-7,
+    },
 }
 
 # Options that say where a run starts and how it is run, not which method it is.

@@ -143,7 +143,7 @@ class Stepper:
             self.pressure_shift = options.ppe_compressibility / system.l0**2
         self.pressure = PressureSolver(
             options.linear_solver,
-            options.tolerance,
+            options.solve_tolerance("ppe"),
             self.timer,
             max(weak, 0.0),
             singular=self.pressure_shift == 0.0,
@@ -498,16 +498,18 @@ class Stepper:
         return hs_rate(self, hood, x, y, dist, u, v)
 
     # ------------------------------------------------------------------ time step size
-    def stable_dt(self, state: State) -> float:
-        """The largest dt the Courant number and explicit diffusion numbers allow (inf if none)."""
+    def stable_dt(self, state: State, courant: float | None = None) -> float:
+        """The largest dt the Courant number (default the option's) and the explicit
+        diffusion numbers allow (inf if none)."""
         s = self.system
         sc = self.scheme
         l0 = s.l0
+        courant = self.options.courant if courant is None else courant
         limits = [math.inf]
         if sc.flow:
             speed = float(np.sqrt(np.max(state.u * state.u + state.v * state.v)))
             if speed > 0.0:
-                limits.append(self.options.courant * l0 / speed)
+                limits.append(courant * l0 / speed)
             if sc.buoyancy:
                 # From rest a particle must not move more than C l0 in one step: dt^2 a <= C l0.
                 buoy = np.abs(state.T) if sc.thermal_buoyancy else np.zeros(1)
@@ -515,7 +517,7 @@ class Stepper:
                     buoy = np.abs(state.T - sc.buoyancy_ratio * state.C)
                 accel = sc.Pr * sc.Ra * float(np.max(buoy))
                 if accel > 0.0:
-                    limits.append(math.sqrt(self.options.courant * l0 / accel))
+                    limits.append(math.sqrt(courant * l0 / accel))
             if sc.viscosity == "explicit":
                 limits.append(DIFFUSION_NUMBER * l0 * l0 / sc.Pr)
         if sc.energy and sc.diffusion == "explicit":

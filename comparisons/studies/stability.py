@@ -103,9 +103,12 @@ SWEEPS = ("courant", COURANT_BEST, "Ra", "Pr", "jitter", "variant", "long")
 # best-preset series runs from both, so their Courant 0.2 runs are shared with it).
 COURANT_BEST_ARRANGEMENTS = ("lattice", "jitter")
 NOT_CONVERGED = "not converged"
-# "The same error" when choosing a Courant number: within this fraction of the error at the
-# sweep's smallest Courant number. A stated criterion of the Courant sweep, not a measurement;
-# the same band says when the error "stays flat" from the largest Courant number to the smallest.
+# "The same error" when choosing a Courant number: at most this fraction above the error at the
+# sweep's smallest Courant number (one-sided: a lower error passes, since a larger step's time
+# error can cancel part of the space error, as it does for the best preset at N = 10,000:
+# 1.95e-3 at Courant 0.2 against 2.39e-3 at 0.05, 2026-12-17). A stated criterion of the
+# Courant sweep, not a measurement; the same band (both ways) says when the error "stays flat"
+# from the largest Courant number to the smallest.
 SAME_ERROR = 0.10
 
 
@@ -434,15 +437,15 @@ def courant_trend(errors: dict[float, float]) -> str | None:
 
 
 def same_error_courant(by_count: dict[int, list[dict[str, Any]]]) -> float | None:
-    """The largest Courant number whose error is within SAME_ERROR of the smallest Courant
-    number's at every count; None when the smallest did not complete at some count."""
+    """The largest Courant number whose error is at most SAME_ERROR above the smallest
+    Courant number's at every count; None when the smallest did not complete at some count."""
     smallest = min(float(r["value"]) for rows in by_count.values() for r in rows)
     errors = [completed_errors(rows) for rows in by_count.values()]
     if any(smallest not in e for e in errors):
         return None
     values = sorted({c for e in errors for c in e}, reverse=True)
     for c in values:
-        if all(c in e and abs(e[c] / e[smallest] - 1.0) <= SAME_ERROR for e in errors):
+        if all(c in e and e[c] / e[smallest] - 1.0 <= SAME_ERROR for e in errors):
             return c
     return smallest
 
@@ -491,8 +494,8 @@ def courant_trend_text(rows: list[dict[str, Any]]) -> str:
 
 
 def same_error_courant_text(rows: list[dict[str, Any]]) -> str:
-    """The largest Courant number of the best preset whose error is within SAME_ERROR of the
-    smallest Courant number's at every count, for each arrangement."""
+    """The largest Courant number of the best preset whose error is at most SAME_ERROR above
+    the smallest Courant number's at every count, for each arrangement."""
     smallest = min(float(r["value"]) for r in rows)
     counts = sorted({r["particles"] for r in rows})
     cells = []
@@ -504,8 +507,8 @@ def same_error_courant_text(rows: list[dict[str, Any]]) -> str:
             else f"not measured from {series} (Courant {smallest:g} did not finish at every count)"
         )
     return (
-        f"largest Courant number of the {BEST.name} preset whose error is within "
-        f"{SAME_ERROR:.0%} of Courant {smallest:g}'s at N = {counts_text(counts)}: "
+        f"largest Courant number of the {BEST.name} preset whose error is at most "
+        f"{SAME_ERROR:.0%} above Courant {smallest:g}'s at N = {counts_text(counts)}: "
         + ", ".join(cells)
     )
 

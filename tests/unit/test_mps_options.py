@@ -117,11 +117,18 @@ def test_presets_resolve_to_their_documented_options():
     assert PRESETS["seed"] == {}
     assert MPSOptions.from_dict({"method": "seed"}) == MPSOptions()
     best = MPSOptions.from_dict({"method": "best"})
-    assert (best.gradient, best.shifting, best.buoyancy) == (
+    assert (best.gradient, best.shifting, best.buoyancy, best.ppe_relaxation_scaling) == (
         "corrected",
         "fickian",
         "horizontal-anomaly",
+        "fixed-stiffness",
     )
+    assert best.courant == 0.1
+    assert [best.solve_tolerance(s) for s in ("ppe", "viscosity", "diffusion")] == [
+        1e-5,
+        1e-7,
+        1e-7,
+    ]
     # Every other option stays at the seed's value.
     changed = {k for k, v in best.to_dict().items() if v != MPSOptions().to_dict()[k]}
     assert changed == set(PRESETS["best"])
@@ -145,10 +152,10 @@ def test_an_unknown_preset_is_named():
 
 def test_a_preset_in_an_options_file(tmp_path: Path):
     path = tmp_path / "o.toml"
-    path.write_text('method = "best"\ncourant = 0.1\n')
+    path.write_text('method = "best"\ncourant = 0.3\n')
     options = MPSOptions.from_toml(path)
-    assert options.gradient == "corrected" and options.courant == 0.1
-    assert options.method == "best with courant=0.1"
+    assert options.gradient == "corrected" and options.courant == 0.3
+    assert options.method == "best with courant=0.3"
 
 
 def test_a_file_of_fluid_particles_only_gets_the_walls_of_its_lattice():

@@ -110,12 +110,15 @@ def test_the_courant_line_per_arrangement_and_count_and_the_largest_same_error_c
     assert f"{JITTER}: not converged: falls at N = 2,500, stays flat at N = 10,000 (" in line
     assert "N = 10,000: 1.02e-02 at 0.4 -> 1.00e-02 at 0.05, not finished: 0.8 " in line
     limit = stability.same_error_courant_text(rows)
-    # lattice: 0.2 is within 10 % of 0.05's error at both counts, 0.4 is not
+    # lattice: 0.2 is at most 10 % above 0.05's error at both counts, 0.4 is not
     # jitter: 0.2 at N = 2,500 (0.4 falls outside there), whatever N = 10,000 allows
     assert limit == (
-        "largest Courant number of the best preset whose error is within 10% of Courant "
+        "largest Courant number of the best preset whose error is at most 10% above Courant "
         f"0.05's at N = 2,500 and 10,000: 0.2 from {LATTICE}, 0.2 from {JITTER}"
     )
+    # One-sided: a larger step whose error is lower than the smallest step's passes.
+    lower = _best(2500, JITTER, {0.4: 1.2e-2, 0.2: 0.8e-2, 0.05: 1.0e-2})
+    assert stability.same_error_courant(_series_rows_of(lower)) == 0.2
     stopped_smallest = _best(2500, LATTICE, {0.8: 4e-2, 0.05: None}, {0.05: "stopped: x"})
     stopped_smallest += _best(10000, LATTICE, {0.8: 4e-2, 0.05: 1e-2})
     assert (
@@ -124,6 +127,10 @@ def test_the_courant_line_per_arrangement_and_count_and_the_largest_same_error_c
     )
     assert "largest Courant" not in stability.stability_answer([_row("Ra", 1e3, 625, OUTSIDE)])
     assert limit in stability.stability_answer(rows)
+
+
+def _series_rows_of(rows):
+    return next(iter(stability._series_rows(rows).values()))
 
 
 def _sweep_counts(runs):

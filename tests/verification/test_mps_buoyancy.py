@@ -63,9 +63,11 @@ HYDROSTATIC_LONG = scene_text(
     ("buoyancy", "bound"),
     [
         # Measured 2026-12-17 (N = 2,500, jittered lattice 0.1 l0, best preset): peak max
-        # speed 1.28, 0.06 at t = 0.06. With the full buoyancy the same run peaks at 22.3
-        # (16.7 at t = 0.06); the relaxed arrangement 1.57 against 22.9. Bound 1.3 x measured.
-        ("horizontal-anomaly", 1.3 * 1.28),
+        # speed 1.06, 0.047 at t = 0.06 (with the preset's fixed-stiffness relaxation and
+        # Courant 0.1; 1.28 before them). With the full buoyancy the same run peaked at
+        # 22.3 (16.7 at t = 0.06); the relaxed arrangement 1.57 against 22.9 (both before
+        # them). Bound 1.3 x measured.
+        ("horizontal-anomaly", 1.3 * 1.06),
     ],
 )
 def test_the_stratified_fluid_at_rest_stays_at_rest(buoyancy, bound):
