@@ -64,7 +64,15 @@ def _tangential_speed_near_bottom(bottom: str, method: str) -> float:
     dt = (1.0 if implicit else 0.125) * s.l0**2 / scene.Pr
     for _ in range(5 if implicit else 40):
         u = stepper.diffuse(
-            hood, u, s.ghosts.sign_u, np.zeros(s.n_ghost), scene.Pr, dt, method, None, "visc"
+            hood,
+            u,
+            s.ghosts.sign_u,
+            np.zeros(s.n_ghost),
+            scene.Pr,
+            dt,
+            method,
+            None,
+            "viscosity_solve",
         )
     x, y = state.x[: s.n_fluid], state.y[: s.n_fluid]
     near = (y < 2 * s.l0) & (np.abs(x - 0.5) < 0.2)

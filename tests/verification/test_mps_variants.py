@@ -335,7 +335,17 @@ def test_implicit_solve_of_a_round_off_component():
     s = stepper.system
     hood = stepper.find_neighbours(stepper.initial_state())
     phi = 1e-13 * np.random.default_rng(0).normal(size=s.n_fluid)
-    args = (hood, phi, s.ghosts.sign_u, np.zeros(s.n_ghost), 7.0, 1e-4, "implicit", None, "visc")
+    args = (
+        hood,
+        phi,
+        s.ghosts.sign_u,
+        np.zeros(s.n_ghost),
+        7.0,
+        1e-4,
+        "implicit",
+        None,
+        "viscosity_solve",
+    )
     out = stepper.diffuse(*args, scale=100.0)
     assert np.all(np.isfinite(out))
     assert np.abs(out).max() < 10 * np.abs(phi).max()  # measured 3.8e-13 for max |phi| 3.8e-13
