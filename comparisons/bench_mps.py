@@ -35,6 +35,7 @@ PHASES = (
     "ppe_solve",
     "correction",
     "diffusion_solve",
+    "shifting",  # the best preset's Fickian shift (absent from the seed's step)
 )
 COMPILE_PROBE = """
 import time
