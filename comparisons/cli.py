@@ -61,6 +61,7 @@ MPS_FLAGS = {
     "ppe_relaxation_scaling": "ppe_relaxation_scaling",
     "ppe_mixed_weight": "ppe_mixed_weight",
     "ppe_compressibility": "ppe_compressibility",
+    "pressure_increment": "pressure_increment",
     "gradient": "gradient",
     "laplacian": "laplacian",
     "shifting": "shifting",
@@ -373,8 +374,9 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument(
         "--method",
         choices=tuple(PRESETS),
-        help="a named method (mps.presets): seed (the seed study's) or best (the measured "
-        "best variant); the other flags override its values",
+        help="a named method (mps.presets): seed (the seed study's), best (the measured "
+        "best variant) or stokes (the best for the Stokes limit: the provisional step feels "
+        "the last pressure); the other flags override its values",
     )
     m.add_argument("--particles", type=int, help="fluid particle count N (l0 = sqrt(area/N))")
     m.add_argument("--spacing", type=float, help="particle spacing l0 (instead of --particles)")
@@ -403,6 +405,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--ppe-compressibility",
         type=float,
         help=f"alpha of the mixed source (diagonal alpha/l0^2), >= 0 [{COMPRESSIBILITY_DEFAULT}]",
+    )
+    m.add_argument(
+        "--pressure-increment",
+        type=float,
+        help="beta of the splitting: the provisional step feels -beta grad p^n and the "
+        "pressure equation gives the increment, [0, 1] (0: non-incremental, the seed's) [0]",
     )
     m.add_argument("--gradient", help=f"pressure gradient: {' | '.join(GRADIENTS)}")
     m.add_argument("--laplacian", help=f"viscosity/diffusion Laplacian: {' | '.join(LAPLACIANS)}")

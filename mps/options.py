@@ -120,6 +120,10 @@ class MPSOptions:
     # alpha = (l0 / (c dt))^2 for an artificial sound speed c. Defaults: see above.
     ppe_mixed_weight: float = MIXED_WEIGHT_DEFAULT
     ppe_compressibility: float = COMPRESSIBILITY_DEFAULT
+    # beta of the pressure splitting (mps.stepper): the provisional step feels -beta grad p^n
+    # and the pressure equation's solution q / dt^2 is added to beta p^n. 0: non-incremental,
+    # the seed's; 1: incremental (Goda 1979). Measured: the "stokes" preset (mps.presets).
+    pressure_increment: float = 0.0
     gradient: str = "min-reference"
     laplacian: str = "standard"
     shifting: str = "none"
@@ -186,6 +190,13 @@ class MPSOptions:
             raise _err("ppe_mixed_weight", weight, "must be in [0, 1]")
         if _number("ppe_compressibility", self.ppe_compressibility) < 0.0:
             raise _err("ppe_compressibility", self.ppe_compressibility, "must be >= 0")
+        beta = _number("pressure_increment", self.pressure_increment)
+        if not 0.0 <= beta <= 1.0:
+            raise _err(
+                "pressure_increment",
+                beta,
+                "must be in [0, 1] (0: non-incremental splitting, 1: incremental)",
+            )
         _choice("gradient", self.gradient, GRADIENTS)
         _choice("laplacian", self.laplacian, LAPLACIANS)
         _choice("shifting", self.shifting, SHIFTINGS)

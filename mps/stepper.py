@@ -16,6 +16,9 @@ Step n -> n+1 with time step dt:
    diagonal makes the matrix non-singular (PressureSolver with singular = False: no projection).
 4. u^{n+1} = u* - dt grad p (option gradient: the seed's minimum-pressure reference, or the
    corrected / LSMPS gradient of p_j - p_i), r^{n+1} = r* + dt (u^{n+1} - u*).
+   With option pressure_increment = beta > 0 the provisional step of 2. also takes
+   -beta grad p^n (at r^n), the pressure solved in 3. is the increment, and p^{n+1} =
+   beta p^n + increment (beta = 1: the incremental splitting of Goda 1979).
 5. temperature diffusion with L at r^n, implicit or explicit (option laplacian: standard or
    LSMPS, for viscosity as well).
 6. option shifting = fickian: particles move by the Lind et al. (2012) shift; T, u and v
@@ -363,6 +366,15 @@ class Stepper:
             if force is not None and self.options.buoyancy == "horizontal-anomaly":
                 slabs = max(1, round(s.scene.Ly / s.l0))  # one slab per particle row
                 force = horizontal_anomaly(force, state.y[:nf], s.scene.Ly, slabs)
+            beta = self.options.pressure_increment
+            force_u = None
+            if beta > 0.0:
+                # The provisional step feels beta grad p^n (at r^n), so that a no-slip wall
+                # sees the pressure in the viscous solve; the projection below adds only the
+                # increment, whose tangential part is the wall slip the step leaves.
+                px, py = self.pressure_gradient(state.p, state.x, state.y, hood, hood.distances)
+                force_u = -beta * px
+                force = -beta * py if force is None else force - beta * py
             g = s.ghosts
             zero = np.zeros(s.n_ghost)
             # Each component's solve floor is at the speed: a component that is round-off
@@ -378,7 +390,7 @@ class Stepper:
                 sc.Pr,
                 dt,
                 sc.viscosity,
-                None,
+                force_u,
                 "viscosity_solve",
                 scale=speed,
                 guess=self._implicit_guess("u", state, state.u, dt),
@@ -437,6 +449,8 @@ class Stepper:
                 y[:nf] -= dt * dt * gy
                 new.u = u_star - dt * gx
                 new.v = v_star - dt * gy
+            if beta > 0.0:
+                p = beta * state.p + p  # q / dt^2 was the increment
             new.x, new.y, new.p, new.q = x, y, p, q
             new.ppe_iterations, new.ppe_residual = its, res
             self.ppe_totals[0] += 1

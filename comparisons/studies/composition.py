@@ -60,7 +60,7 @@ from comparisons.studies.composition_numbers import (
 from comparisons.studies.failures import failed_records_block
 from comparisons.studies.heavy_layer_numbers import particle_composition_check
 from comparisons.studies.measures import agreement_label
-from comparisons.studies.method_variants import BEST
+from comparisons.studies.method_variants import BEST, STOKES
 from mps.io import KIND_FLUID
 from mps.provenance import code_hash
 from mps.scene import Scene, load_scene
@@ -72,10 +72,12 @@ from reference.converged_composition import (
 SCENE = "rayleigh_taylor"
 STUDY_COMMAND = "mpsbench study composition"
 MPS_ARRANGEMENT = "hex"
-# The two MPS methods of the study: the seed's (today's defaults) and the best preset.
+# The MPS methods of the study: the seed's (today's defaults), the best preset, and the
+# preset for the Stokes limit, whose provisional step feels the pressure (mps.presets).
 MPS_METHODS = {
     "seed's method": {},
     BEST.name: BEST.changes,
+    STOKES.name: STOKES.changes,
 }
 # Where the grids' snapshots are taken (the scene's own output times, up to the end used).
 SNAPSHOT_TIMES = (0.0, 100.0, 200.0, 300.0, 500.0, 1000.0, 2000.0)
@@ -450,8 +452,11 @@ def _markdown(n: dict[str, Any], command: str, study: StartedStudy) -> str:
         f"{PUBLISHED_GROWTH_RATE}.",
         "",
         f"MPS runs from the hexagonal lattice ({MPS_ARRANGEMENT}: a square lattice of whole rows "
-        "and columns cannot fill the 0.9142 x 1 box) with the seed's method and with the "
-        f"best preset ({BEST.changes_text}), to t = {p.mps_end_time:g} ({MPS_END_TIME_REASON}"
+        "and columns cannot fill the 0.9142 x 1 box) with the seed's method, with the "
+        f"best preset ({BEST.changes_text}) and with the Stokes-limit preset "
+        f"({STOKES.changes_text}: the best preset's non-incremental splitting leaves its "
+        "no-slip walls slipping by dt |grad p|, O(1) at this scene's dt Pr / l0^2 of 42-119; "
+        f"mps.presets), to t = {p.mps_end_time:g} ({MPS_END_TIME_REASON}"
         f"). The grids run to t = {p.end_time:g}.",
         "",
         "### The reference",

@@ -60,6 +60,9 @@ COMBINED_VARIANTS = (
 # The best preset (mps.presets "best", its evidence in its docstring) by its option values:
 # the method the convergence, heavy-layer and composition studies run beside the seed's.
 BEST = MethodVariant("best", preset_options("best"))
+# The best preset for the Stokes limit (mps.presets "stokes"): the composition study's third
+# MPS method, where the best preset's walls slip.
+STOKES = MethodVariant("stokes", preset_options("stokes"))
 
 
 def unavailable_reason(changes: dict[str, Any]) -> str | None:

@@ -3,22 +3,31 @@
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from mps.options import MPSOptions
 from mps.run import checkpoint_path, run_mps
 from mps.scene import load_scene
 
 
-def test_plain_checkpointed_and_resumed_runs_are_equal(tmp_path: Path):
+# The seed's method, and the stokes preset, whose pressure p^n enters the next step (the
+# incremental splitting) and so must come back from the checkpoint exactly.
+@pytest.mark.parametrize("method", ["seed", "stokes"])
+def test_plain_checkpointed_and_resumed_runs_are_equal(tmp_path: Path, method: str):
     scene = load_scene("hot_blob", ["time.end=0.003", "time.outputs=[0.0, 0.001, 0.003]"])
-    common = {"particles": 625}
-    plain = run_mps(scene, MPSOptions(**common), out=tmp_path / "plain.nc", progress=False)
-    every = {**common, "checkpoint_every": 10}
-    checkpointed = run_mps(scene, MPSOptions(**every), out=tmp_path / "ck.nc", progress=False)
+    common = {"particles": 625, "method": method}
+
+    def options(**more):
+        return MPSOptions.from_dict({**common, **more})
+
+    plain = run_mps(scene, options(), out=tmp_path / "plain.nc", progress=False)
+    checkpointed = run_mps(
+        scene, options(checkpoint_every=10), out=tmp_path / "ck.nc", progress=False
+    )
     part = tmp_path / "part.nc"
-    run_mps(scene, MPSOptions(**every, max_steps=25), out=part, progress=False)
+    run_mps(scene, options(checkpoint_every=10, max_steps=25), out=part, progress=False)
     assert checkpoint_path(part).exists()  # written at step 20; the run went on to 25
-    resumed = run_mps(scene, MPSOptions(**every), out=part, progress=False, resume=True)
+    resumed = run_mps(scene, options(checkpoint_every=10), out=part, progress=False, resume=True)
     steps = int(plain.attrs["steps"])
     assert steps > 40 and resumed.attrs["steps"] == checkpointed.attrs["steps"] == steps
     # The AMG hierarchy was rebuilt during the run (48 steps, 3 builds), so the resumed

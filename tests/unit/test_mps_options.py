@@ -38,6 +38,9 @@ def test_defaults_give_the_seed_lattice():
         ({"shifting": "xu"}, "shifting"),
         ({"shifting_coefficient": 0.0}, "shifting_coefficient"),
         ({"shifting_coefficient": "2"}, "shifting_coefficient"),
+        ({"pressure_increment": -0.1}, "pressure_increment"),
+        ({"pressure_increment": 1.01}, "pressure_increment"),
+        ({"pressure_increment": "half"}, "pressure_increment"),
     ],
 )
 def test_bad_values_name_the_option(changes, option):
@@ -133,6 +136,14 @@ def test_presets_resolve_to_their_documented_options():
     changed = {k for k, v in best.to_dict().items() if v != MPSOptions().to_dict()[k]}
     assert changed == set(PRESETS["best"])
     assert best.method == "best" and MPSOptions().method == "seed"
+    # stokes: the best preset's values, the mixed source and the pressure increment in
+    # place of the density source's relaxation scaling (which does not act on it).
+    stokes = MPSOptions.from_dict({"method": "stokes"})
+    assert (stokes.ppe_source, stokes.pressure_increment) == ("mixed", 0.99)
+    assert stokes.ppe_relaxation_scaling == MPSOptions().ppe_relaxation_scaling
+    expected = {k: v for k, v in PRESETS["best"].items() if k != "ppe_relaxation_scaling"}
+    assert {k: getattr(stokes, k) for k in expected} == expected
+    assert stokes.method == "stokes"
 
 
 def test_a_flag_beside_a_preset_overrides_that_option_only():

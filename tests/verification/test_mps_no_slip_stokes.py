@@ -7,15 +7,14 @@ gives vrms at t = 50 of 6.2e-4 / 3.7e-4 / 3.2e-4 on 16 / 32 / 64 cells per unit 
 than the 16-cell grid's 0.0625) reads 1.43e-3, near the free-slip value (MPS 2.0e-3,
 projection 1.85e-3 with free-slip top and bottom): its walls do not hold the fluid.
 
-The named cause (two measurements point at it, no fix yet proves it) is the splitting: the
-provisional velocity feels no pressure, so the
-projection's grad p has a tangential part at the wall and leaves a slip of dt |grad p|,
-which in the Stokes limit (dt Pr / l0^2 = 42 at N = 625, 119 at 2,500) is not small. It
-shrinks with the step, slowly: vrms at t = 50 is 1.52e-3 / 1.43e-3 / 1.33e-3 / 1.19e-3 /
-0.97e-3 at Courant 0.2 / 0.1 / 0.05 / 0.02 / 0.005. An incremental splitting (u* feels grad
-p^n) was tried with the density source (hot_blob's time step collapsed at N = 2500) and with
-the mixed source (hot_blob fine, 5.5e-3; Rayleigh-Taylor lost a particle through a side wall
-at t = 133), so it did not land. Strict, so the test reports when the core gets the walls right.
+The cause is the splitting: with the best preset the provisional velocity feels no
+pressure, so the projection's grad p has a tangential part at the wall and leaves a slip of
+dt |grad p|, which in the Stokes limit (dt Pr / l0^2 = 42 at N = 625, 119 at 2,500) is not
+small. It shrinks with the step, slowly: vrms at t = 50 is 1.52e-3 / 1.43e-3 / 1.33e-3 /
+1.19e-3 / 0.97e-3 at Courant 0.2 / 0.1 / 0.05 / 0.02 / 0.005. The "stokes" preset's
+provisional step feels 0.99 grad p^n (mps.presets), and its walls hold: 4.44e-4 at N = 625
+(3.10e-4 at 2,500, against the converged reference's 3.31e-4), measured 2026-12-17. The
+bound is the coarser 16-cell grid's value, computed in the test.
 """
 
 from __future__ import annotations
@@ -41,25 +40,45 @@ def _scene():
     return load_scene("rayleigh_taylor", [f"time.end={END}", f"time.outputs=[0.0, {END}]"])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured 2026-12-17: MPS best N = 625 vrms(t = 50) 1.43e-3 against the "
-    "projection's 6.2e-4 on 16 cells (3.2e-4 on 64): the non-incremental splitting lets "
-    "the no-slip walls slip in the Stokes limit (module docstring)",
-)
-def test_mps_no_slip_walls_hold_the_rayleigh_taylor_layer():
+@pytest.fixture(scope="module")
+def coarse_grid_vrms() -> float:
     from comparisons.solvers import run_function
 
     scene = _scene()
     grid = run_function("projection")(
         scene, (round(COARSE_GRID * scene.Lx), COARSE_GRID), progress=False, options=None
     )
-    bound = _vrms_at_end(grid)
+    return _vrms_at_end(grid)
+
+
+def _mps_vrms(method: str) -> float:
     mps = run_mps(
-        scene,
-        MPSOptions.from_dict({"method": "best", "particles": PARTICLES, "arrangement": "hex"}),
+        _scene(),
+        MPSOptions.from_dict({"method": method, "particles": PARTICLES, "arrangement": "hex"}),
         progress=False,
     )
-    measured = _vrms_at_end(mps)
-    print(f"vrms(t = {END:g}): MPS {measured:.3g}, projection {COARSE_GRID} cells {bound:.3g}")
-    assert measured <= bound
+    return _vrms_at_end(mps)
+
+
+def test_mps_stokes_preset_walls_hold_the_rayleigh_taylor_layer(coarse_grid_vrms):
+    measured = _mps_vrms("stokes")
+    print(
+        f"vrms(t = {END:g}): MPS stokes {measured:.3g}, projection {COARSE_GRID} cells "
+        f"{coarse_grid_vrms:.3g}"
+    )
+    assert measured <= coarse_grid_vrms
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured 2026-12-17: MPS best N = 625 vrms(t = 50) 1.43e-3 against the "
+    "projection's 6.2e-4 on 16 cells (3.2e-4 on 64): the non-incremental splitting lets "
+    "the no-slip walls slip in the Stokes limit (module docstring)",
+)
+def test_mps_best_preset_walls_hold_the_rayleigh_taylor_layer(coarse_grid_vrms):
+    measured = _mps_vrms("best")
+    print(
+        f"vrms(t = {END:g}): MPS best {measured:.3g}, projection {COARSE_GRID} cells "
+        f"{coarse_grid_vrms:.3g}"
+    )
+    assert measured <= coarse_grid_vrms
