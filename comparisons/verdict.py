@@ -21,7 +21,7 @@ from comparisons.studies.common import (
 from comparisons.studies.heavy_layer_numbers import (
     PEAK_PROMINENCE,
 )
-from comparisons.studies.measures import FLOOR_MARGIN
+from comparisons.studies.measures import FLOOR_MARGIN, agreement_label
 from comparisons.studies.method_variants import DEFAULT_NAME
 from comparisons.studies.stability import OUTCOMES, STOPPED, outcome_category
 
@@ -473,14 +473,26 @@ def composition_verdict(n: dict[str, Any]) -> Verdict:
     for r in rows:
         if r["series"] not in finest or r["resolution"] > finest[r["series"]]["resolution"]:
             finest[r["series"]] = r
+    # Each series' first maximum at its two finest resolutions decides whether its finest
+    # run's value is a finding (measures.agreement_label).
+    agreement = {
+        series: agreement_label(
+            [
+                r["first_peak"]
+                for r in sorted(rows, key=lambda r: r["resolution"])
+                if r["series"] == series
+            ]
+        )
+        for series in finest
+    }
     number = (
         f"first vrms maximum: reference {ref['first_peak']:.4g} at t = "
         f"{ref['first_peak_time']:.1f} ({ref['first_peak_is']}); "
         + "; ".join(
             f"{r['label']} {format_number(r['first_peak'], '.3g')} at t = "
             f"{format_number(r['first_peak_time'], '.0f')} "
-            f"({format_number(r.get('error first_peak'), '+.0%')})"
-            for r in finest.values()
+            f"({format_number(r.get('error first_peak'), '+.0%')}, {agreement[series]})"
+            for series, r in finest.items()
         )
     )
     floors = ", ".join(
