@@ -381,7 +381,11 @@ def test_the_verdict_table_has_the_seven_questions_in_order_with_their_links():
     assert "off FiPy's finest level by: mps heavy_layer N=2500 32%" in heavy_row[3]
     assert "counts mps heavy_layer N=2500 0, fipy 128 x 128 2" in heavy_row[3]
     assert "reference 0.003125 at t = 207.9 (Richardson estimate)" in mixing_row[1]
-    assert "MPS seed's method N=2500 0.00669 at t = 148 (+114%)" in mixing_row[1]
+    # Each series says whether its two finest runs agree (the sample has one run each).
+    assert (
+        "MPS seed's method N=2500 0.00669 at t = 148 (+114%, one resolution only)"
+        in (mixing_row[1])
+    )
     assert "reference levels 64, 128, 256: first maximum converging" in mixing_row[2]
     assert mixing_row[3].startswith("C L1 at t = 300: best MPS run")
 
