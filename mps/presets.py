@@ -25,25 +25,27 @@
   largest whose change to T at t = 0.005 (N = 2,500, against every solve at 1e-12) stays
   below 1 % of the at-particles floor, 7.1e-5: PPE 1e-5 (RMS change 1.4e-7; 1e-4 gives
   9.9e-7), viscosity 1e-7 (2.0e-7; 1e-6 gives 7.5e-7), diffusion 1e-7 (2.2e-7; 1e-6 gives
-  7.5e-6); all three together 3.7e-7. Measured 2026-12-17 (issue 18 note).
-- "stokes": the best preset for a flow in the Stokes limit (a viscous step dt Pr / l0^2 >> 1,
-  as in the Rayleigh-Taylor benchmark: 42 at N = 625, 119 at 2,500). The best preset's
+  7.5e-6); all three together 3.7e-7. Measured 2026-12-17.
+- "stokes": the best preset for a flow in the Stokes limit (a viscous step dt Pr / l0^2 >>
+  1, as in the Rayleigh-Taylor benchmark: 42 at N = 625, 119 at 2,500). The best preset's
   non-incremental splitting leaves a wall slip of dt |grad p|, which is then O(1): its
-  no-slip walls act nearly free-slip and the layer overturns at twice the benchmark's
-  vrms. Here the provisional step feels 0.99 grad p^n (pressure_increment) with the mixed
-  source (ppe_source), and the slip is 0.01 dt |grad p| + dt |grad (p^{n+1} - p^n)|.
-  Measured 2026-12-17 on rayleigh_taylor from the hexagonal lattice, against the
-  converged reference (vrms 3.31e-4 at t = 50, first maximum 0.00313 at t = 209.6):
-  N = 2,500: vrms(50) 3.10e-4, first maximum 0.00351 at t = 248.5 (best: 1.4e-3,
-  0.00647 at 144); N = 625: 4.44e-4, 0.00240 at 215.6 (best: 1.43e-3, 0.00667 at 134.6).
-  pressure_increment at N = 625 (first maximum, mixed source): 0.9 0.00370 at 196.6,
-  0.95 0.00292 at 217, 0.99 0.00240 at 215.6; 1.0 lost a particle through a side wall
-  at t = 133. With the density source the increment destabilises hot_blob: its time
-  step collapses at pressure_increment 0.7, 0.8, 0.9 and 1.0 (0.5 runs: 0.0050; N = 2,500,
-  jittered lattice). It is not the general best: on hot_blob (N = 2,500, jittered
-  lattice, at-particles RMS error of T at t = 0.005) it reads 0.0071 / 0.0050 / 0.0052 /
-  0.0109 at Courant 0.4 / 0.2 / 0.1 / 0.05, its error doubling as the step halves below
-  0.1, where the best preset's falls (0.0071 / 0.0056 / 0.0053 at 0.2 / 0.1 / 0.05).
+  no-slip walls act nearly free-slip and the layer overturns at twice the benchmark's vrms.
+  Here the provisional step feels 0.99 grad p^n (pressure_increment) with the mixed source
+  (ppe_source), and the slip is 0.01 dt |grad p| + dt |grad (p^{n+1} - p^n)|. Measured
+  2026-12-17 on rayleigh_taylor from the hexagonal lattice, against the converged reference
+  (vrms 3.31e-4 at t = 50, first maximum 0.00313 at t = 209.6): N = 2,500: vrms(50) 3.10e-4,
+  first maximum 0.00351 at t = 248.8, growth rate +1.4 % (best: 1.4e-3, 0.00647 at 144, +90
+  %); N = 625: 4.44e-4, 0.00240 at 216.9, +8.8 % (best: 1.43e-3, 0.00667 at 134.5)
+  (reports/composition.md). Not converged: the first maximum moves from -23 % to +12 %
+  between the two counts. pressure_increment at N = 625 (first maximum, mixed source, runs
+  to t = 250): 0.9 0.00370 at 196.6, 0.95 0.00292 at 217, 0.99 0.00240 at 215.6; 1.0 lost a
+  particle through a side wall at t = 133. With the density source the increment
+  destabilises hot_blob: its time step collapses at pressure_increment 0.7, 0.8, 0.9 and 1.0
+  (0.5 runs: 0.0050; N = 2,500, jittered lattice). It is not the general best: on hot_blob
+  (N = 2,500, jittered lattice, at-particles RMS error of T at t = 0.005) it reads 0.0071 /
+  0.0050 / 0.0052 / 0.0109 at Courant 0.4 / 0.2 / 0.1 / 0.05, its error doubling as the step
+  halves below 0.1, where the best preset's falls (0.0071 / 0.0056 / 0.0053 at 0.2 / 0.1 /
+  0.05).
 
 A preset is sugar for its option values: MPSOptions.from_dict({"method": "best", ...})
 is the options of the preset updated with the other keys given (flags override the
