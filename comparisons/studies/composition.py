@@ -100,11 +100,31 @@ class CompositionPlan:
     reference_levels: tuple[int, int, int]
     end_time: float
     mps_end_time: float
+    # Further particle counts for one MPS method only (method name -> counts).
+    extra_particles: tuple[tuple[str, tuple[int, ...]], ...] = ()
+
+    def particles_of(self, method: str) -> tuple[int, ...]:
+        extra = dict(self.extra_particles).get(method, ())
+        return tuple(sorted(set(self.particles) | set(extra)))
+
+
+# The default set runs the stokes preset at N = 10,000 as well: it is the one MPS method
+# whose first maximum is near the reference (+12 % at 2,500), so whether it converges needs
+# a third count (about 30 min on one core); the other two are off by twice at every count.
+STOKES_EXTRA_PARTICLES = ((STOKES.name, (10000,)),)
 
 
 def plan(quick: bool) -> CompositionPlan:
     if quick:
-        return CompositionPlan((625, 2500), (32, 64), (32, 64), (64, 128, 256), 2000.0, 300.0)
+        return CompositionPlan(
+            (625, 2500),
+            (32, 64),
+            (32, 64),
+            (64, 128, 256),
+            2000.0,
+            300.0,
+            STOKES_EXTRA_PARTICLES,
+        )
     return CompositionPlan(
         (625, 2500, 10000), (32, 64, 128), (32, 64, 128), (64, 128, 256), 2000.0, MPS_END_TIME
     )
@@ -130,7 +150,7 @@ def study_specs(p: CompositionPlan) -> dict[str, RunSpec]:
     specs: dict[str, RunSpec] = {}
     mps_scene = study_scene(p.mps_end_time)
     for method, changes in MPS_METHODS.items():
-        for n in p.particles:
+        for n in p.particles_of(method):
             label = mps_label(method, n)
             specs[label] = mps_spec(mps_scene, n, MPS_ARRANGEMENT, label, **changes)
     grid_scene = study_scene(p.end_time)

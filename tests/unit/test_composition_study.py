@@ -55,3 +55,11 @@ def test_the_equal_time_answer_compares_runs_that_took_no_longer():
     assert "cheapest grid run at least as accurate: projection 32" in answer
     rows[1][PARETO_MEASURES[0]] = math.nan
     assert "no grid run" not in equal_time_answer(rows)[PARETO_MEASURES[0]]
+
+
+def test_the_default_set_runs_the_stokes_preset_at_a_third_count_shared_with_the_full_set():
+    quick, full = study_specs(plan(quick=True)), study_specs(plan(quick=False))
+    assert "MPS stokes N=10000" in quick
+    assert "MPS best N=10000" not in quick and "MPS seed's method N=10000" not in quick
+    # The same spec in both sets, so one stored run serves both.
+    assert quick["MPS stokes N=10000"] == full["MPS stokes N=10000"]
