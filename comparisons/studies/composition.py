@@ -118,7 +118,10 @@ def plan(quick: bool) -> CompositionPlan:
     if quick:
         return CompositionPlan(
             (625, 2500),
-            (32, 64),
+            # The projection solver at 128 too (about 10 s): with the stokes preset at
+            # N = 10,000 in the set, the equal-time answer must see the grid that a user
+            # would run for that accuracy, not stop at 64.
+            (32, 64, 128),
             (32, 64),
             (64, 128, 256),
             2000.0,
