@@ -18,10 +18,11 @@ from comparisons.studies.common import (
     format_number,
     format_order,
 )
+from comparisons.studies.composition_numbers import first_peak_agreement
 from comparisons.studies.heavy_layer_numbers import (
     PEAK_PROMINENCE,
 )
-from comparisons.studies.measures import FLOOR_MARGIN, agreement_label
+from comparisons.studies.measures import FLOOR_MARGIN
 from comparisons.studies.method_variants import DEFAULT_NAME
 from comparisons.studies.stability import OUTCOMES, STOPPED, outcome_category
 
@@ -474,17 +475,8 @@ def composition_verdict(n: dict[str, Any]) -> Verdict:
         if r["series"] not in finest or r["resolution"] > finest[r["series"]]["resolution"]:
             finest[r["series"]] = r
     # Each series' first maximum at its two finest resolutions decides whether its finest
-    # run's value is a finding (measures.agreement_label).
-    agreement = {
-        series: agreement_label(
-            [
-                r["first_peak"]
-                for r in sorted(rows, key=lambda r: r["resolution"])
-                if r["series"] == series
-            ]
-        )
-        for series in finest
-    }
+    # run's value is a finding.
+    agreement = {series: first_peak_agreement(rows, series) for series in finest}
     number = (
         f"first vrms maximum: reference {ref['first_peak']:.4g} at t = "
         f"{ref['first_peak_time']:.1f} ({ref['first_peak_is']}); "

@@ -51,6 +51,7 @@ from comparisons.studies.composition_numbers import (
     PUBLISHED_FIRST_PEAK,
     PUBLISHED_FIRST_PEAK_TIME,
     PUBLISHED_GROWTH_RATE,
+    first_peak_agreement,
     is_particles,
     reference_value,
     run_errors,
@@ -59,7 +60,6 @@ from comparisons.studies.composition_numbers import (
 )
 from comparisons.studies.failures import failed_records_block
 from comparisons.studies.heavy_layer_numbers import particle_composition_check
-from comparisons.studies.measures import agreement_label
 from comparisons.studies.method_variants import BEST, STOKES
 from mps.io import KIND_FLUID
 from mps.provenance import code_hash
@@ -376,8 +376,8 @@ def error_trend(values: list[float], spec: str) -> str:
 
 def convergence_text(series_rows: list[dict[str, Any]]) -> str:
     """One line per solver series: agreement of the first maximum between its two finest
-    runs (comparisons.studies.measures.agreement_label), and its errors' trend."""
-    first = agreement_label([r["first_peak"] for r in series_rows])
+    runs (composition_numbers.first_peak_agreement), and its errors' trend."""
+    first = first_peak_agreement(series_rows, series_rows[0]["series"])
     peak_errors = [r.get("error first_peak", math.nan) for r in series_rows]
     c_errors = [r.get("C_l1@300", math.nan) for r in series_rows]
     return (

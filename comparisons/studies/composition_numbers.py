@@ -20,6 +20,7 @@ import numpy as np
 import xarray as xr
 
 from comparisons.studies.common import snapshot_at
+from comparisons.studies.measures import agreement_label
 from mps.io import KIND_FLUID
 from mps.scene import Scene
 from reference.composition_measures import (
@@ -144,3 +145,10 @@ def run_errors(measures: dict[str, Any], ref: xr.Dataset) -> dict[str, float]:
         if key.startswith("C_l1@"):
             errors[key] = value
     return errors
+
+
+def first_peak_agreement(rows: list[dict[str, Any]], series: str) -> str:
+    """Whether the runs of `series` agree on the first vrms maximum at their two finest
+    resolutions (measures.agreement_label): the study page and the verdict both say it."""
+    ordered = sorted((r for r in rows if r["series"] == series), key=lambda r: r["resolution"])
+    return agreement_label([r["first_peak"] for r in ordered])
