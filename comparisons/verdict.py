@@ -465,7 +465,8 @@ def heavy_layer_verdict(n: dict[str, Any]) -> Verdict:
 
 def composition_verdict(n: dict[str, Any]) -> Verdict:
     """Rayleigh-Taylor: the first vrms maximum of the finest run of each solver series against
-    the converged reference, and the equal-run-time answer for the C L1 difference."""
+    the converged reference, the equal-run-time answer for the C L1 difference, and the later
+    flow from the smoothed interface (composition_after_overturn.answer)."""
     ref = n["reference"]
     rows = n["rows"]
     if not rows:
@@ -497,6 +498,7 @@ def composition_verdict(n: dict[str, Any]) -> Verdict:
     )
     answer = "C L1 at t = 300: " + n["answer"].get("C_l1@300", "-")
     answer += ". First maximum: " + n["answer"].get("first_peak", "-")
+    answer += ". After the first overturn, " + n.get("after_overturn_answer", "not measured")
     return Verdict(number, floor_text, answer)
 
 

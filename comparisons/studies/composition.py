@@ -2,13 +2,17 @@
 benchmark (`rayleigh_taylor`, case 1a) against a grid-converged composition reference.
 
 Every solver runs the same scene: the projection solver and FiPy on a ladder of grids, MPS
-with the seed's method and with the best preset (`--method best`, mps.presets) on a
-ladder of particle counts. Each run is scored from its run file alone by
+with the seed's method, the best preset (`--method best`) and the Stokes-limit preset
+(`--method stokes`, mps.presets) on a ladder of particle counts. Each run is scored from its
+run file alone by
 `reference.composition_measures`: vrms(t) and its first maximum, the early growth rate, and
 at fixed times the L1 difference of C from the converged reference's C (every run's C put on
 the reference's points by a method whose own error on the exact initial field is stated beside
 it), the mixed area (0.05 < C < 0.95), the light volume and the interface length. The
-Pareto puts each measure's error against the run's wall time.
+Pareto puts each measure's error against the run's wall time. After the first overturn
+(composition_after_overturn): the second vrms maximum and the mean vrms over a late window,
+from the sharp and the smoothed interface, for the reference's levels, FiPy and the stokes
+preset run from both interfaces to t = 1000 (SECOND_OVERTURN_PARTICLES).
 
 MPS runs from the hexagonal lattice: a square lattice of whole rows and columns cannot fill
 the 0.9142 x 1 box (mps.arrangements.square_counts), so the seed's lattice (b) and the
@@ -34,6 +38,7 @@ from comparisons.plots import (
     style_unit_panel,
 )
 from comparisons.store import RunSpec
+from comparisons.studies import composition_after_overturn as after_overturn
 from comparisons.studies.common import (
     StartedStudy,
     StudyResult,
@@ -102,6 +107,9 @@ class CompositionPlan:
     mps_end_time: float
     # Further particle counts for one MPS method only (method name -> counts).
     extra_particles: tuple[tuple[str, tuple[int, ...]], ...] = ()
+    # The second-overturn runs: the stokes preset from the sharp and the smoothed interface
+    # at these counts, to SECOND_OVERTURN_END_TIME.
+    second_overturn_particles: tuple[int, ...] = ()
 
     def particles_of(self, method: str) -> tuple[int, ...]:
         extra = dict(self.extra_particles).get(method, ())
@@ -112,6 +120,18 @@ class CompositionPlan:
 # whose first maximum is near the reference (+12 % at 2,500), so whether it converges needs
 # a third count (about 30 min on one core); the other two are off by twice at every count.
 STOKES_EXTRA_PARTICLES = ((STOKES.name, (10000,)),)
+# ASPECT's cookbook finds the second vrms maximum converging from a smoothed initial interface
+# and not from a sharp one; the study measures that with a second reference and with MPS runs
+# of this half-width.
+SMOOTHING = 0.02
+
+# Does the second vrms maximum converge from a smoothed initial interface and not from a sharp
+# one (ASPECT's cookbook), for particles too? The stokes preset (the one MPS method near the
+# reference's first maximum) from both interfaces, at two counts, past the reference's second
+# maxima: t = 432-924 sharp and 874-913 smoothed on 64 / 128 / 256 cells per unit. The four
+# runs cost about 40 min on one core (N = 2,500 to t = 1000: about 16 min each).
+SECOND_OVERTURN_PARTICLES = (625, 2500)
+SECOND_OVERTURN_END_TIME = 1000.0
 
 
 def plan(quick: bool) -> CompositionPlan:
@@ -127,21 +147,35 @@ def plan(quick: bool) -> CompositionPlan:
             2000.0,
             300.0,
             STOKES_EXTRA_PARTICLES,
+            SECOND_OVERTURN_PARTICLES,
         )
     return CompositionPlan(
-        (625, 2500, 10000), (32, 64, 128), (32, 64, 128), (64, 128, 256), 2000.0, MPS_END_TIME
+        (625, 2500, 10000),
+        (32, 64, 128),
+        (32, 64, 128),
+        (64, 128, 256),
+        2000.0,
+        MPS_END_TIME,
+        second_overturn_particles=SECOND_OVERTURN_PARTICLES,
     )
 
 
-def study_scene(end_time: float) -> Scene:
-    """`rayleigh_taylor` ending at `end_time`, with its snapshots up to there."""
-    scene = load_scene(SCENE)
+def study_scene(end_time: float, smoothing: float = 0.0) -> Scene:
+    """`rayleigh_taylor` ending at `end_time`, with its snapshots up to there; its interface
+    smoothed over the half-width `smoothing` if > 0."""
+    overrides = [f"composition.0.region.smoothing={smoothing!r}"] if smoothing > 0.0 else []
+    scene = load_scene(SCENE, overrides)
     outputs = tuple(t for t in SNAPSHOT_TIMES if t <= end_time)
     return scene.replace(end_time=float(end_time), output_times=outputs)
 
 
 def mps_label(method: str, particles: int) -> str:
     return f"MPS {method} N={particles}"
+
+
+def second_overturn_label(smoothing: float, particles: int) -> str:
+    interface = "smoothed" if smoothing > 0.0 else "sharp"
+    return f"MPS {STOKES.name} {interface} N={particles} to t={SECOND_OVERTURN_END_TIME:g}"
 
 
 def grid_label(solver: str, n: int) -> str:
@@ -164,12 +198,18 @@ def study_specs(p: CompositionPlan) -> dict[str, RunSpec]:
     return specs
 
 
+def second_overturn_specs(p: CompositionPlan) -> dict[str, RunSpec]:
+    """The second-overturn runs (CompositionPlan.second_overturn_particles), by label."""
+    specs: dict[str, RunSpec] = {}
+    for smoothing in (0.0, SMOOTHING):
+        scene = study_scene(SECOND_OVERTURN_END_TIME, smoothing)
+        for n in p.second_overturn_particles:
+            label = second_overturn_label(smoothing, n)
+            specs[label] = mps_spec(scene, n, MPS_ARRANGEMENT, label, **STOKES.changes)
+    return specs
+
+
 # --------------------------------------------------------------------------- the reference
-
-
-# ASPECT's cookbook finds the second vrms maximum converging from a smoothed initial interface
-# and not from a sharp one; the study measures that with a second reference of this half-width.
-SMOOTHING = 0.02
 
 
 def converged_reference(study: StartedStudy, p: CompositionPlan, smoothing: float = 0.0) -> Path:
@@ -302,7 +342,11 @@ def run_study(settings: StudySettings) -> StudyResult:
     command, out_dir = study.command, settings.out_dir
     p = plan(settings.quick)
     ref_path = converged_reference(study, p)
-    runs, failed_paths = read_results(study.execute_specs(study_specs(p)))
+    late_specs = second_overturn_specs(p)
+    paths = study.execute_specs(study_specs(p) | late_specs)
+    runs, failed_paths = read_results({k: v for k, v in paths.items() if k not in late_specs})
+    late_runs, late_failed = read_results({k: paths[k] for k in late_specs})
+    failed_paths |= late_failed
     ref = load_converged_rayleigh_taylor(ref_path)
     smoothed = load_converged_rayleigh_taylor(converged_reference(study, p, SMOOTHING))
     scene = load_scene(SCENE)
@@ -345,11 +389,21 @@ def run_study(settings: StudySettings) -> StudyResult:
             pareto_rows, PARETO_MEASURES, out_dir / "fig_composition_pareto.png", command
         ),
     ]
+    late_rows, late_agreement = _after_overturn_rows(runs, late_runs, ref, smoothed)
+    figures.append(
+        after_overturn.figure(
+            {"sharp": ref, "smoothed": smoothed},
+            {label: (_interface_of(label), ds) for label, ds in late_runs.items()},
+            out_dir / "fig_composition_after_overturn.png",
+            command,
+        )
+    )
     table_rows = [{k: v for k, v in r.items() if k != "light_count"} for r in rows]
     tables = [
         write_csv(out_dir / "composition_runs.csv", table_rows),
         write_csv(out_dir / "composition_reference.csv", reference_rows(ref)),
         write_csv(out_dir / "composition_reference_smoothed.csv", reference_rows(smoothed)),
+        write_csv(out_dir / "composition_after_overturn.csv", late_rows),
     ]
     numbers: dict[str, Any] = {
         "plan": p,
@@ -359,9 +413,39 @@ def run_study(settings: StudySettings) -> StudyResult:
         "smoothed_reference": reference_summary(smoothed),
         "failed": {label: str(path) for label, path in failed_paths.items()},
         "answer": equal_time_answer(pareto_rows),
+        "after_overturn": late_rows,
+        "after_overturn_agreement": late_agreement,
+        "after_overturn_answer": after_overturn.answer(late_rows, late_agreement),
     }
     markdown = _markdown(numbers, command, study)
     return StudyResult("composition", markdown, figures, tables, numbers)
+
+
+def _interface_of(label: str) -> str:
+    """ "sharp" or "smoothed": a second-overturn run's interface (second_overturn_label)."""
+    return "smoothed" if " smoothed " in label else "sharp"
+
+
+def _after_overturn_rows(
+    runs: dict[str, xr.Dataset],
+    late_runs: dict[str, xr.Dataset],
+    ref: xr.Dataset,
+    smoothed: xr.Dataset,
+) -> tuple[list[dict[str, Any]], dict[str, dict[str, str]]]:
+    """The rows of the after-the-first-overturn section (composition_after_overturn): the
+    reference's levels from both interfaces, the FiPy runs (sharp, to the scene's end) and the
+    second-overturn MPS runs; and each series' agreement between its two finest."""
+    rows = after_overturn.reference_rows(ref, "sharp")
+    rows += after_overturn.reference_rows(smoothed, "smoothed")
+    for label, ds in sorted(runs.items(), key=lambda kv: resolution_of(kv[0])):
+        if label.startswith("fipy"):
+            rows.append(after_overturn.run_row(label, "fipy", resolution_of(label), "sharp", ds))
+    for label, ds in sorted(late_runs.items(), key=lambda kv: int(kv[0].split("N=")[1].split()[0])):
+        n = int(label.split("N=")[1].split()[0])
+        series = f"MPS {STOKES.name}"
+        rows.append(after_overturn.run_row(label, series, math.sqrt(n), _interface_of(label), ds))
+    rows = after_overturn.with_reference_differences(rows)
+    return rows, after_overturn.series_agreement(rows)
 
 
 def error_trend(values: list[float], spec: str) -> str:
@@ -515,6 +599,7 @@ def _markdown(n: dict[str, Any], command: str, study: StartedStudy) -> str:
                 + " | ".join(_cell(v, ".5g") for v in sc["values"])
                 + f" | {_cell(sc['order'], '.2f')} | {sc['status']} |"
             )
+    lines += [""] + after_overturn.markdown(n["after_overturn"], n["after_overturn_agreement"])
     lines += [
         "",
         "### Every run",
@@ -566,14 +651,22 @@ def _markdown(n: dict[str, Any], command: str, study: StartedStudy) -> str:
             "vrms of every run": "fig_composition_vrms.png",
             "C snapshots": "fig_composition_snapshots.png",
             "error against wall time": "fig_composition_pareto.png",
+            "after the first overturn": "fig_composition_after_overturn.png",
         },
-        ["composition_runs.csv", "composition_reference.csv", "composition_reference_smoothed.csv"],
+        [
+            "composition_runs.csv",
+            "composition_reference.csv",
+            "composition_reference_smoothed.csv",
+            "composition_after_overturn.csv",
+        ],
         command,
     )
     lines += failed_records_block(n["failed"])
-    lines.append(
-        study.timing_note(sum(r["wall_time"] for r in rows if math.isfinite(r["wall_time"])))
-    )
+    # The study's runs: the main set and the second-overturn MPS runs (the other rows of the
+    # after-the-first-overturn section are the reference's levels and the main set's FiPy runs).
+    late_mps = [r for r in n["after_overturn"] if r["label"].startswith("MPS")]
+    seconds = [r["wall_time"] for r in rows + late_mps if math.isfinite(r["wall_time"])]
+    lines.append(study.timing_note(sum(seconds)))
     return "\n".join(lines)
 
 

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 import xarray as xr
+from scipy.signal import find_peaks
 
 from comparisons.studies.common import snapshot_at
 from comparisons.studies.measures import agreement_label
@@ -152,3 +153,90 @@ def first_peak_agreement(rows: list[dict[str, Any]], series: str) -> str:
     resolutions (measures.agreement_label): the study page and the verdict both say it."""
     ordered = sorted((r for r in rows if r["series"] == series), key=lambda r: r["resolution"])
     return agreement_label([r["first_peak"] for r in ordered])
+
+
+# After the first overturn: the second vrms maximum is ASPECT's test of convergence from a
+# sharp against a smoothed interface. The study reads it, for every run with one rule and up to
+# the end of LATE_WINDOW (where its MPS runs end), as the most prominent vrms maximum after the
+# first overturn (scipy's peak prominence, as a fraction of the series' largest vrms), because
+# the reference's rule (the next maximum of prominence >= 1e-3) picks up MPS's step-to-step
+# wiggles beside the first peak. It counts as a second overturn when it stands at least
+# SECOND_OVERTURN_PROMINENCE proud. Measured on this study's runs up to t = 1000 (2026-12-17):
+# the smoothed reference's second maximum stands 0.058 / 0.089 / 0.093 on 64 / 128 / 256 cells
+# per unit (t = 913 / 876 / 874); the sharp one's 0.036 / 0.069 at 64 / 128 (t = 432 / 904)
+# and 0.001 at 256 (its maximum at t = 924 has not fallen by t = 1000); FiPy's (sharp) 0.060 /
+# 0.037 at 32 / 64; the stokes preset's most prominent later bumps 0.006 to 0.026 (N = 625 and
+# 2,500, both interfaces, probe runs of 2026-12-17).
+# And the mean vrms over LATE_WINDOW, a statistic of the later flow that needs no peak: over
+# the smoothed reference's levels 6.53e-4 / 6.63e-4 / 6.67e-4, over the sharp ones 5.03e-4 /
+# 7.85e-4 / 5.43e-4. An MPS run's later flow is sensitive to its step sequence: the stokes
+# preset at N = 2,500, rerun with snapshots at other times (so other landing steps), has the
+# same first maximum to 4 digits but a mean vrms 1.0 % (smoothed) and 1.0 % (sharp) away and
+# its most prominent later maximum at t = 841 instead of 908 (sharp; 2026-12-17).
+SECOND_OVERTURN_PROMINENCE = 0.03
+LATE_WINDOW = (500.0, 1000.0)
+
+
+def later_maximum(t: np.ndarray, vrms: np.ndarray) -> dict[str, float]:
+    """The most prominent vrms maximum after the first overturn (OVERTURN_PROMINENCE):
+    `later_max_time`, `later_max` (the sample's values) and `later_max_prominence` (its
+    prominence over the series' largest vrms); and, if it stands at least
+    SECOND_OVERTURN_PROMINENCE proud, the same time and value as `second_overturn_time` and
+    `second_overturn`. NaN where there is none."""
+    t = np.asarray(t, dtype=np.float64)
+    vrms = np.asarray(vrms, dtype=np.float64)
+    names = ("later_max_time", "later_max", "later_max_prominence", "second_overturn_time")
+    none = {name: math.nan for name in names + ("second_overturn",)}
+    keep = np.isfinite(t) & np.isfinite(vrms)
+    t, vrms = t[keep], vrms[keep]
+    if vrms.size < 3:
+        return none
+    # The peaks and prominences of vrms_maxima's own rule (scipy's find_peaks), so that the
+    # first overturn here is the sample vrms_maxima refines.
+    peaks, props = find_peaks(vrms, prominence=0.0)
+    fractions = props["prominences"] / float(np.max(vrms))
+    overturns = np.flatnonzero(fractions >= OVERTURN_PROMINENCE)
+    if overturns.size == 0:
+        return none
+    later = [(fractions[j], peaks[j]) for j in range(overturns[0] + 1, peaks.size)]
+    if not later:
+        return none
+    fraction, k = max(later)
+    counts = fraction >= SECOND_OVERTURN_PROMINENCE
+    return {
+        "later_max_time": float(t[k]),
+        "later_max": float(vrms[k]),
+        "later_max_prominence": float(fraction),
+        "second_overturn_time": float(t[k]) if counts else math.nan,
+        "second_overturn": float(vrms[k]) if counts else math.nan,
+    }
+
+
+def window_mean(t: np.ndarray, vrms: np.ndarray, window: tuple[float, float] = LATE_WINDOW):
+    """The time average of vrms over `window` (trapezoid rule over the samples inside it);
+    NaN if the series does not cover the window."""
+    t = np.asarray(t, dtype=np.float64)
+    vrms = np.asarray(vrms, dtype=np.float64)
+    start, end = window
+    inside = (t >= start) & (t <= end) & np.isfinite(vrms)
+    if np.count_nonzero(inside) < 2 or t[inside][0] > start + 1.0 or t[inside][-1] < end - 1.0:
+        return math.nan
+    ti, vi = t[inside], vrms[inside]
+    return float(np.trapezoid(vi, ti) / (ti[-1] - ti[0]))
+
+
+def after_overturn_measures(t: np.ndarray, vrms: np.ndarray) -> dict[str, float]:
+    """The first overturn (`first_peak_time`, `first_peak`: run_measures' rule) and
+    `later_maximum`, both up to the end of LATE_WINDOW (where the study's MPS runs end, so that
+    every run is read over the same times), and the mean vrms over LATE_WINDOW
+    (`late_mean_vrms`)."""
+    t = np.asarray(t, dtype=np.float64)
+    until = t <= LATE_WINDOW[1] + 1e-9
+    vrms = np.asarray(vrms, dtype=np.float64)
+    first = vrms_maxima(t[until], vrms[until], prominence=OVERTURN_PROMINENCE)
+    return {
+        "first_peak_time": first[0].time if first else math.nan,
+        "first_peak": first[0].value if first else math.nan,
+        **later_maximum(t[until], vrms[until]),
+        "late_mean_vrms": window_mean(t, vrms),
+    }

@@ -297,6 +297,7 @@ def _composition_numbers():
             "scalars": {"first_max_vrms": {"status": "converging"}},
         },
         "answer": {"C_l1@300": "best MPS run ...", "first_peak": "best MPS run ..."},
+        "after_overturn_answer": "from the smoothed interface, mean vrms over t = 500-1000: ...",
         "failed": {},
     }
 
