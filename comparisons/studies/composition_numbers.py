@@ -165,14 +165,16 @@ def first_peak_agreement(rows: list[dict[str, Any]], series: str) -> str:
 # the smoothed reference's second maximum stands 0.058 / 0.089 / 0.093 on 64 / 128 / 256 cells
 # per unit (t = 913 / 876 / 874); the sharp one's 0.036 / 0.069 at 64 / 128 (t = 432 / 904)
 # and 0.001 at 256 (its maximum at t = 924 has not fallen by t = 1000); FiPy's (sharp) 0.060 /
-# 0.037 at 32 / 64; the stokes preset's most prominent later bumps 0.006 to 0.026 (N = 625 and
-# 2,500, both interfaces, probe runs of 2026-12-17).
+# 0.037 at 32 / 64; the stokes preset's most prominent later bumps 0.004 to 0.020 (N = 625 and
+# 2,500, both interfaces, the study's runs; 0.006 to 0.026 in probe runs with other snapshot
+# times).
 # And the mean vrms over LATE_WINDOW, a statistic of the later flow that needs no peak: over
 # the smoothed reference's levels 6.53e-4 / 6.63e-4 / 6.67e-4, over the sharp ones 5.03e-4 /
 # 7.85e-4 / 5.43e-4. An MPS run's later flow is sensitive to its step sequence: the stokes
-# preset at N = 2,500, rerun with snapshots at other times (so other landing steps), has the
-# same first maximum to 4 digits but a mean vrms 1.0 % (smoothed) and 1.0 % (sharp) away and
-# its most prominent later maximum at t = 841 instead of 908 (sharp; 2026-12-17).
+# preset rerun with snapshots at other times (so other landing steps) has the same first
+# maximum to 4 digits but a mean vrms 0.9 % (smoothed) and 9 % (sharp) away at N = 625, 1.0 %
+# and 1.0 % at 2,500, and its most prominent later maximum elsewhere (sharp: t = 882 instead
+# of 755 at 625, 841 instead of 908 at 2,500; 2026-12-17).
 SECOND_OVERTURN_PROMINENCE = 0.03
 LATE_WINDOW = (500.0, 1000.0)
 
