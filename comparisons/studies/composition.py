@@ -108,8 +108,9 @@ class CompositionPlan:
     # Further particle counts for one MPS method only (method name -> counts).
     extra_particles: tuple[tuple[str, tuple[int, ...]], ...] = ()
     # The second-overturn runs: the stokes preset from the sharp and the smoothed interface
-    # at these counts, to SECOND_OVERTURN_END_TIME.
+    # at these counts, to SECOND_OVERTURN_END_TIME; and from the smoothed one only at these.
     second_overturn_particles: tuple[int, ...] = ()
+    second_overturn_smoothed_particles: tuple[int, ...] = ()
 
     def particles_of(self, method: str) -> tuple[int, ...]:
         extra = dict(self.extra_particles).get(method, ())
@@ -131,6 +132,10 @@ SMOOTHING = 0.02
 # maxima: t = 432-924 sharp and 874-913 smoothed on 64 / 128 / 256 cells per unit. The four
 # runs cost about 40 min on one core (N = 2,500 to t = 1000: about 16 min each).
 SECOND_OVERTURN_PARTICLES = (625, 2500)
+# From the smoothed interface, the one the reference converges from, a third count: whether the
+# later flow's mean vrms converges needs it (-14.7 % at 625, -3.9 % at 2,500). 96 min on one
+# core (5765 s, 32,317 steps, 2026-12-17).
+SECOND_OVERTURN_SMOOTHED_PARTICLES = (10000,)
 SECOND_OVERTURN_END_TIME = 1000.0
 
 
@@ -148,6 +153,7 @@ def plan(quick: bool) -> CompositionPlan:
             300.0,
             STOKES_EXTRA_PARTICLES,
             SECOND_OVERTURN_PARTICLES,
+            SECOND_OVERTURN_SMOOTHED_PARTICLES,
         )
     return CompositionPlan(
         (625, 2500, 10000),
@@ -157,6 +163,7 @@ def plan(quick: bool) -> CompositionPlan:
         2000.0,
         MPS_END_TIME,
         second_overturn_particles=SECOND_OVERTURN_PARTICLES,
+        second_overturn_smoothed_particles=SECOND_OVERTURN_SMOOTHED_PARTICLES,
     )
 
 
@@ -203,7 +210,8 @@ def second_overturn_specs(p: CompositionPlan) -> dict[str, RunSpec]:
     specs: dict[str, RunSpec] = {}
     for smoothing in (0.0, SMOOTHING):
         scene = study_scene(SECOND_OVERTURN_END_TIME, smoothing)
-        for n in p.second_overturn_particles:
+        extra = p.second_overturn_smoothed_particles if smoothing > 0.0 else ()
+        for n in sorted(set(p.second_overturn_particles) | set(extra)):
             label = second_overturn_label(smoothing, n)
             specs[label] = mps_spec(scene, n, MPS_ARRANGEMENT, label, **STOKES.changes)
     return specs

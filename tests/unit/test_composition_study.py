@@ -11,6 +11,7 @@ from comparisons.studies.composition import (
     PARETO_MEASURES,
     SECOND_OVERTURN_END_TIME,
     SECOND_OVERTURN_PARTICLES,
+    SECOND_OVERTURN_SMOOTHED_PARTICLES,
     SMOOTHING,
     equal_time_answer,
     plan,
@@ -85,7 +86,7 @@ def test_the_second_overturn_runs_are_the_stokes_preset_from_both_interfaces_at_
             second_overturn_label(smoothing, n)
             for smoothing in (0.0, SMOOTHING)
             for n in SECOND_OVERTURN_PARTICLES
-        }
+        } | {second_overturn_label(SMOOTHING, n) for n in SECOND_OVERTURN_SMOOTHED_PARTICLES}
         for label, spec in late.items():
             scene = spec.scene_object()
             assert scene.end_time == SECOND_OVERTURN_END_TIME == LATE_WINDOW[1]
