@@ -7,7 +7,7 @@ per step in such products, the CPU of one AMG build and the rebuilds in the meas
 steps; Numba compile time cold (empty cache, in a subprocess) and cached; the full
 hot_blob run at N = 2500. Each for the seed's method and the best preset (mps.presets,
 METHODS), whose targets (issue 18) are the ones judged. Then the implicit viscous solve on
-rayleigh_taylor: its iterations against Pr, and candidate preconditioners for the Stokes limit
+rayleigh_taylor: its iterations against Pr, and its two preconditioners in the Stokes limit
 (comparisons.bench_viscous). Results go to mps.md and mps.csv.
 Timings are wall times on whatever else the machine is running; the load
 average at the start and end is recorded beside them.
@@ -239,7 +239,7 @@ def run_bench(out_dir: Path, quick: bool = False) -> Path:
     rows = [measure_steps(n, steps[n], method=m) for m in METHODS for n in counts]
     runs = {m: full_run(method=m) for m in METHODS}
     viscous = [measure_viscosity(n, pr) for n in (2500, 10000) for pr in VISCOSITY_PRANDTL]
-    preconditioners = [bench_viscous.measure_preconditioners(n) for n in (2500, 10000)]
+    preconditioners = bench_viscous.measure()
     load_end = _load()
     csv_path = out_dir / "mps.csv"
     with csv_path.open("w", newline="") as f:

@@ -30,6 +30,7 @@ from mps.options import (
     LAPLACIANS,
     MIXED_WEIGHT_DEFAULT,
     PPE_SOURCES,
+    PRECONDITIONERS,
     RELAXATION_REFERENCE_COURANT,
     RELAXATION_SCALINGS,
     SHIFTING_COEFFICIENT_DEFAULT,
@@ -421,6 +422,12 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"A in D = A l0 |u| dt, > 0 [{SHIFTING_COEFFICIENT_DEFAULT}]",
     )
     m.add_argument("--viscosity", choices=("implicit", "explicit"))
+    m.add_argument(
+        "--viscosity-preconditioner",
+        choices=PRECONDITIONERS,
+        help="the implicit viscous solve's preconditioner: jacobi, or amg (a reused V-cycle "
+        "whose iterations do not grow with resolution; the Stokes limit) [jacobi]",
+    )
     m.add_argument("--diffusion", choices=("implicit", "explicit"))
     m.add_argument("--buoyancy", choices=BUOYANCY_FORMS, help="buoyancy form [full]")
     m.add_argument("--courant", type=float, help="Courant number in (0, 1] [0.2]")

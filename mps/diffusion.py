@@ -1,7 +1,8 @@
 """Diffusion of a particle field, explicit or implicit (viscosity and heat), and its solver.
 
 The implicit step (I - dt D L) phi^{n+1} = phi^n + dt source with the mirror ghosts taken at
-the new time level (the operator is then not symmetric): Jacobi-preconditioned BiCGSTAB.
+the new time level (the operator is then not symmetric): Jacobi-preconditioned BiCGSTAB, or
+for the viscous solve optionally a reused AMG V-cycle (mps.viscous_amg).
 """
 
 from __future__ import annotations
@@ -11,9 +12,16 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
+import scipy.sparse.linalg as spla
 
 from mps.kernels import consistent as cons
 from mps.kernels import operators as ops
+from mps.viscous_amg import (
+    SPARSE_RADIUS,
+    ViscousPreconditioner,
+    folded_matrix,
+    sparsified_laplacian,
+)
 
 if TYPE_CHECKING:
     from mps.stepper import Neighbourhood, Stepper
@@ -102,6 +110,31 @@ def jacobi_bicgstab(
     return x, maxiter, maxiter
 
 
+def amg_bicgstab(
+    product: Callable[[np.ndarray], np.ndarray],
+    alpha: float,
+    b: np.ndarray,
+    x0: np.ndarray,
+    preconditioner: spla.LinearOperator,
+    rtol: float,
+    atol: float,
+    maxiter: int,
+) -> tuple[np.ndarray, int, int]:
+    """scipy's BiCGSTAB on M x = x - alpha product(x) with `preconditioner`:
+    (x, iterations, info), iterations counted as jacobi_bicgstab counts them."""
+    n = b.size
+    M = spla.LinearOperator((n, n), matvec=lambda x: x - alpha * product(x), dtype=np.float64)
+    count = [0]
+
+    def tick(_):
+        count[0] += 1
+
+    x, info = spla.bicgstab(
+        M, b, x0=x0, rtol=rtol, atol=atol, M=preconditioner, maxiter=maxiter, callback=tick
+    )
+    return x, count[0], info
+
+
 class ImplicitSolveError(RuntimeError):
     """An implicit viscosity or diffusion solve did not converge."""
 
@@ -119,13 +152,15 @@ def diffuse(
     phase: str,
     scale: float = 0.0,
     guess: np.ndarray | None = None,
+    preconditioner: ViscousPreconditioner | None = None,
 ) -> np.ndarray:
     """phi + dt (diffusivity lap phi + source), implicit or explicit.
 
     Ghost values are ghost_sign * (mirror @ phi) + ghost_offset, of the same time
     level as the fluid values they reflect. `scale`: the size of the field phi is a part
     of (the speed, for a velocity component), for the implicit solve's absolute floor.
-    `guess`: the implicit solve's start (default: the right-hand side).
+    `guess`: the implicit solve's start (default: the right-hand side). `preconditioner`:
+    the implicit solve's reused AMG (mps.viscous_amg; default Jacobi).
     """
     s = stepper.system
     c = s.constants
@@ -180,29 +215,54 @@ def diffuse(
             np.multiply(sign, mirror @ x, out=joined[nf:])
             return L @ joined
 
-        # Jacobi on I - alpha L. (An AMG V-cycle of I - alpha L as the preconditioner
-        # stalled BiCGSTAB: 231 and 1000+ iterations at N = 40,000, 2026-12-14.)
-        inv_diag = 1.0 / (1.0 - alpha * L.data[diag])
-        out, iterations, info = jacobi_bicgstab(
-            product,
-            alpha,
-            rhs,
-            # The right-hand side (old value plus the sources) is closer to the answer than
-            # the old value: viscosity at N = 40,000 took 7 iterations from it, 8 from u^n
-            # (4 and 3 at N = 2500; 2026-12-14). The step passes a better one (see
-            # IMPLICIT_EXTRAPOLATE).
-            rhs if guess is None else guess,
-            inv_diag,
-            tolerance,
-            # An absolute floor at the solution's scale: a component that is only
-            # round-off (|rhs| ~ 1e-13 beside a speed of 100) cannot reach rtol relative
-            # to itself, and BiCGSTAB broke down there (info -10: scipy's breakdown tests
-            # are absolute, eps^2, 2026-12-14). IMPLICIT_FLOOR keeps the floor below
-            # rtol |rhs| unless the component is under 1e-3 of the field's scale, so
-            # ordinary solves stop where they did.
-            IMPLICIT_FLOOR * tolerance * solution_scale(phi, ghost_offset, source, dt, scale, nf),
-            IMPLICIT_MAXITER,
+        # The right-hand side (old value plus the sources) is closer to the answer than
+        # the old value: viscosity at N = 40,000 took 7 iterations from it, 8 from u^n
+        # (4 and 3 at N = 2500; 2026-12-14). The step passes a better one (see
+        # IMPLICIT_EXTRAPOLATE).
+        start = rhs if guess is None else guess
+        # An absolute floor at the solution's scale: a component that is only round-off
+        # (|rhs| ~ 1e-13 beside a speed of 100) cannot reach rtol relative to itself, and
+        # BiCGSTAB broke down there (info -10: scipy's breakdown tests are absolute, eps^2,
+        # 2026-12-14). IMPLICIT_FLOOR keeps the floor below rtol |rhs| unless the component
+        # is under 1e-3 of the field's scale, so ordinary solves stop where they did.
+        floor = (
+            IMPLICIT_FLOOR * tolerance * solution_scale(phi, ghost_offset, source, dt, scale, nf)
         )
+        if preconditioner is None:
+            # Jacobi on I - alpha L. (An AMG V-cycle of I - alpha L as the preconditioner
+            # stalled BiCGSTAB: 231 and 1000+ iterations at N = 40,000, 2026-12-14; the
+            # viscous AMG of mps.viscous_amg is built differently, see there.)
+            inv_diag = 1.0 / (1.0 - alpha * L.data[diag])
+            out, iterations, info = jacobi_bicgstab(
+                product, alpha, rhs, start, inv_diag, tolerance, floor, IMPLICIT_MAXITER
+            )
+        else:
+
+            def build_matrix():
+                sparse = sparsified_laplacian(
+                    L, diag, c.re_laplacian, c.laplacian_coef, SPARSE_RADIUS * s.l0
+                )
+                return folded_matrix(sparse, mirror, ghost_sign, alpha)
+
+            def solve():
+                return amg_bicgstab(
+                    product,
+                    alpha,
+                    rhs,
+                    start,
+                    preconditioner.operator(build_matrix),
+                    tolerance,
+                    floor,
+                    IMPLICIT_MAXITER,
+                )
+
+            out, iterations, info = solve()
+            if info != 0 and preconditioner.reused:
+                # A hierarchy kept from earlier steps that no longer serves: build it on
+                # this step's matrix and solve again, before calling the solve failed.
+                preconditioner.invalidate()
+                out, iterations, info = solve()
+            preconditioner.record(iterations)
         stepper.implicit_iterations[phase] = iterations
         if info != 0:
             raise ImplicitSolveError(

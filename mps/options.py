@@ -72,6 +72,7 @@ RELAXATION_REFERENCE_COURANT = 0.2
 # The linear solves that have their own tolerance option (<solve>_tolerance, default
 # `tolerance`): the pressure equation and the implicit viscosity and heat-diffusion steps.
 SOLVES = ("ppe", "viscosity", "diffusion")
+PRECONDITIONERS = ("jacobi", "amg")  # of the implicit viscous solve
 
 
 class OptionsError(ValueError):
@@ -131,6 +132,10 @@ class MPSOptions:
     shifting_coefficient: float = SHIFTING_COEFFICIENT_DEFAULT
     buoyancy: str = "full"
     viscosity: str = "implicit"
+    # The implicit viscous solve's preconditioner: "jacobi" (its diagonal) or "amg" (a reused
+    # smoothed-aggregation V-cycle whose iterations do not grow with resolution or dt Pr /
+    # l0^2; mps.viscous_amg; the standard Laplacian only).
+    viscosity_preconditioner: str = "jacobi"
     diffusion: str = "implicit"
     courant: float = 0.2
     linear_solver: str = "cg-amg"
@@ -204,6 +209,14 @@ class MPSOptions:
             raise _err("shifting_coefficient", self.shifting_coefficient, "must be > 0")
         _choice("buoyancy", self.buoyancy, BUOYANCY_FORMS)
         _choice("viscosity", self.viscosity, IMPLICIT_EXPLICIT)
+        _choice("viscosity_preconditioner", self.viscosity_preconditioner, PRECONDITIONERS)
+        if self.viscosity_preconditioner == "amg" and self.laplacian != "standard":
+            raise _err(
+                "viscosity_preconditioner",
+                self.viscosity_preconditioner,
+                f"needs laplacian = standard (got {self.laplacian!r}): its hierarchy is built "
+                "on the standard Laplacian's nearer pairs; use jacobi",
+            )
         _choice("diffusion", self.diffusion, IMPLICIT_EXPLICIT)
         c = _number("courant", self.courant)
         if not 0.0 < c <= 1.0:

@@ -14,13 +14,10 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from mps.amg import VCycle, hierarchy_is_stale, seeded_aggregation_solver
 from mps.kernels import operators as ops
 from mps.timing import Timer
 
-# AMG hierarchies are reused while CG needs at most this many times the
-# iterations it needed right after the last rebuild (plus a small slack).
-AMG_GROWTH = 1.5
-AMG_SLACK = 3
 # Smoothed aggregation on the PRECONDITIONER_RADIUS matrix. theta = 0.05 of sqrt(a_ii a_jj)
 # makes only pairs closer than about 1.6 l0 (lattice neighbours and diagonals) strong, so
 # aggregates are about 3 x 3 particles; pyamg's default (theta = 0, every kept pair strong)
@@ -50,7 +47,6 @@ AMG_OPTIONS = {
 # 2.5 l0 (20 per row) 11 and 8.0 ms; at N = 40,000 19 and 230 ms against 14 and 138 ms,
 # AMG set-up 276 against 147 ms (3.0 l0 and 2.1 l0 were no better).
 PRECONDITIONER_RADIUS = 2.5
-AMG_SEED = 20261214  # for pyamg's random Lanczos start vectors (see _preconditioner)
 # Start CG from the linear extrapolation of the last two solutions (see initial_guess).
 # Measured on hot_blob N = 2500 to t = 0.005 (2026-12-14): 12.39 -> 11.87 iterations per
 # step; 7.92 -> 7.67 over 12 steps at N = 40,000. After the start-up steps the solution
@@ -64,87 +60,6 @@ EXTRAPOLATE = True
 
 def _project(v: np.ndarray) -> np.ndarray:
     return v - v.mean()
-
-
-def seeded_aggregation_solver(matrix: sp.csr_matrix, **options):
-    """pyamg's smoothed-aggregation hierarchy of `matrix`, reproducibly, with CSR levels.
-
-    pyamg estimates spectral radii (for the smoothing of P) by Lanczos from
-    np.random.rand: a fixed seed makes the hierarchy a function of the matrix alone (a
-    resumed run builds the same one as an uninterrupted run); the caller's global random
-    state is restored.
-    """
-    import pyamg
-
-    saved = np.random.get_state()  # noqa: NPY002 (pyamg draws from the global state)
-    np.random.seed(AMG_SEED)  # noqa: NPY002
-    try:
-        ml = pyamg.smoothed_aggregation_solver(matrix, **options)
-    finally:
-        np.random.set_state(saved)  # noqa: NPY002
-    csr_hierarchy(ml)
-    return ml
-
-
-def csr_hierarchy(ml) -> None:
-    """Store every level's A, P and R of a pyamg hierarchy as float64 CSR, in place.
-
-    pyamg keeps the coarse levels of smoothed aggregation as 1 x 1 block BSR, whose
-    Gauss-Seidel kernel is ten times slower per nonzero than the CSR one: at N = 40,000
-    the 33,000 nonzeros of level 1 cost 0.7 fine-matrix products per V-cycle (measured
-    2026-12-14), a quarter of the cycle. Same operator; the Gauss-Seidel update divides by
-    the diagonal instead of multiplying by its inverse (rounding-level differences).
-    """
-    for level in ml.levels:
-        level.A = sp.csr_matrix(level.A, dtype=np.float64)
-        if hasattr(level, "P"):
-            level.P = sp.csr_matrix(level.P, dtype=np.float64)
-            level.R = sp.csr_matrix(level.R, dtype=np.float64)
-
-
-class _VCycle:
-    """One V-cycle from a zero initial guess: the same operation as pyamg's
-    ``aspreconditioner(cycle="V")`` without its two residual norms per application
-    (two extra fine-level matvecs, a third of the preconditioner's cost).
-
-    Written for PressureSolver's smoothers: one forward Gauss-Seidel sweep before and
-    one backward sweep after the coarse correction (called directly on CSR levels).
-    """
-
-    def __init__(self, ml) -> None:
-        from pyamg import amg_core
-
-        self.levels = ml.levels
-        self.coarse_solver = ml.coarse_solver
-        self._gauss_seidel = amg_core.gauss_seidel
-
-    def __call__(self, b: np.ndarray) -> np.ndarray:
-        if len(self.levels) == 1:
-            return self.coarse_solver(self.levels[0].A, b)
-        return self._descend(0, np.ravel(b))
-
-    def _descend(self, lvl: int, b: np.ndarray) -> np.ndarray:
-        level = self.levels[lvl]
-        A = level.A
-        x = np.zeros_like(b)
-        direct = sp.issparse(A) and A.format == "csr" and A.dtype == b.dtype == np.float64
-        if direct:
-            # The forward sweep pyamg's presmoother runs, without its per-call checks
-            # (a sixth of the cycle's time at N = 2500).
-            self._gauss_seidel(A.indptr, A.indices, A.data, x, b, 0, b.size, 1)
-        else:
-            level.presmoother(A, x, b)
-        coarse_b = level.R @ (b - A @ x)
-        if lvl == len(self.levels) - 2:
-            coarse_x = self.coarse_solver(self.levels[-1].A, coarse_b)
-        else:
-            coarse_x = self._descend(lvl + 1, coarse_b)
-        x += level.P @ coarse_x
-        if direct:
-            self._gauss_seidel(A.indptr, A.indices, A.data, x, b, b.size - 1, -1, -1)
-        else:
-            level.postsmoother(A, x, b)
-        return x
 
 
 class PressureSolver:
@@ -216,9 +131,7 @@ class PressureSolver:
     def _preconditioner(self, A: sp.csr_matrix) -> spla.LinearOperator:
         n = A.shape[0]
         if self.method == "cg-amg":
-            stale = self._baseline is not None and self._last_iterations > max(
-                AMG_GROWTH * self._baseline, self._baseline + AMG_SLACK
-            )
+            stale = hierarchy_is_stale(self._baseline, self._last_iterations)
             if self._ml is None or self.force_rebuild or stale:
                 with self.timer.phase("ppe_setup"):
                     indptr, cols, data = ops.drop_weak_couplings(
@@ -232,7 +145,7 @@ class PressureSolver:
                 self.rebuilds += 1
                 self._baseline = None
                 self.force_rebuild = False
-            cycle = _VCycle(self._ml)  # assumes the smoothers configured above
+            cycle = VCycle(self._ml)  # assumes the smoothers configured above
             return spla.LinearOperator(
                 (n, n), matvec=lambda r: self._project(cycle(r)), dtype=np.float64
             )

@@ -325,6 +325,10 @@ class MPSRun:
             "steps": self.state.step,
             "stop_reason": stop_reason,
             "amg_rebuilds": stepper.pressure.rebuilds,
+            # The viscous solves' AMG builds (both components; 0 with the Jacobi preconditioner).
+            "viscosity_amg_rebuilds": sum(
+                p.rebuilds for p in stepper.viscous_preconditioners.values()
+            ),
             # Over every step of this process (the diagnostics sample only when due):
             "ppe_solves": stepper.ppe_totals[0],
             "ppe_iterations_mean": stepper.ppe_totals[1] / max(stepper.ppe_totals[0], 1),

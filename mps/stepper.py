@@ -66,6 +66,7 @@ from mps.pressure import (
 )
 from mps.scheme import Scheme
 from mps.timing import Timer
+from mps.viscous_amg import ViscousPreconditioner
 
 # Explicit stability numbers: dt <= DIFFUSION_NUMBER l0^2 / diffusivity.
 DIFFUSION_NUMBER = 0.125
@@ -161,6 +162,10 @@ class Stepper:
         )
         self.last_pressure_matrix: sp.csr_matrix | None = None  # for the benchmark
         self.implicit_iterations: dict[str, int] = {}  # last BiCGSTAB count per phase
+        # The viscous solves' reused AMG, one per velocity component (mps.viscous_amg).
+        self.viscous_preconditioners: dict[str, ViscousPreconditioner] = {}
+        if options.viscosity_preconditioner == "amg" and scheme.viscosity == "implicit":
+            self.viscous_preconditioners = {c: ViscousPreconditioner() for c in "uv"}
         self.ppe_totals = [0, 0, 0.0]  # solves, iterations, largest residual (every step)
         self._static: Neighbourhood | None = None  # reused when nothing moves
         # field -> (step, dt, phi^{n+1} - phi^n of the implicit solve): see _implicit_guess
@@ -293,8 +298,9 @@ class Stepper:
     def carried_state(self) -> tuple[dict[str, np.ndarray], dict[str, float | int]]:
         """What the next step depends on besides the State: the pressure solver's history
         and AMG hierarchy, the implicit solves' last increments (their extrapolated
-        start) and the run's PPE totals. A checkpoint saves it so that a resumed run
-        continues bit for bit (and a checkpoint changes nothing)."""
+        start), the viscous solves' AMG (if any) and the run's PPE totals. A checkpoint
+        saves it so that a resumed run continues bit for bit (and a checkpoint changes
+        nothing)."""
         arrays, pressure_attrs = self.pressure.carried_state()
         arrays = {f"pressure_{k}": v for k, v in arrays.items()}
         attrs: dict[str, float | int] = {f"pressure_{k}": v for k, v in pressure_attrs.items()}
@@ -304,6 +310,10 @@ class Stepper:
             attrs[f"increment_{name}_step"] = step
             attrs[f"increment_{name}_dt"] = dt
         attrs["ppe_solves"], attrs["ppe_iterations"], attrs["ppe_residual_max"] = self.ppe_totals
+        for name, preconditioner in self.viscous_preconditioners.items():
+            v_arrays, v_attrs = preconditioner.carried_state()
+            arrays.update({f"viscous_{name}_{k}": v for k, v in v_arrays.items()})
+            attrs.update({f"viscous_{name}_{k}": v for k, v in v_attrs.items()})
         return arrays, attrs
 
     def restore_carried_state(self, arrays, attrs) -> None:
@@ -327,6 +337,12 @@ class Stepper:
             int(attrs["ppe_iterations"]),
             float(attrs["ppe_residual_max"]),
         ]
+        for name, preconditioner in self.viscous_preconditioners.items():
+            prefix = f"viscous_{name}_"
+            preconditioner.restore_carried_state(
+                {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)},
+                {k[len(prefix) :]: v for k, v in attrs.items() if k.startswith(prefix)},
+            )
 
     def _implicit_guess(self, name: str, state: State, phi: np.ndarray, dt: float):
         """Start of the implicit solve of field `name`: phi^n + (dt/dt_prev) (the last step's
@@ -394,6 +410,7 @@ class Stepper:
                 "viscosity_solve",
                 scale=speed,
                 guess=self._implicit_guess("u", state, state.u, dt),
+                preconditioner=self.viscous_preconditioners.get("u"),
             )
             v_star = self.diffuse(
                 hood,
@@ -407,6 +424,7 @@ class Stepper:
                 "viscosity_solve",
                 scale=speed,
                 guess=self._implicit_guess("v", state, state.v, dt),
+                preconditioner=self.viscous_preconditioners.get("v"),
             )
             self._remember_increment("u", state, state.u, u_star, dt)
             self._remember_increment("v", state, state.v, v_star, dt)

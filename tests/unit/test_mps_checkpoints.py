@@ -11,11 +11,15 @@ from mps.scene import load_scene
 
 
 # The seed's method, and the stokes preset, whose pressure p^n enters the next step (the
-# incremental splitting) and so must come back from the checkpoint exactly.
-@pytest.mark.parametrize("method", ["seed", "stokes"])
-def test_plain_checkpointed_and_resumed_runs_are_equal(tmp_path: Path, method: str):
+# incremental splitting) and so must come back from the checkpoint exactly; and the stokes
+# preset with the viscous AMG, whose reused hierarchies (one per velocity component) must too.
+@pytest.mark.parametrize(
+    "method, more",
+    [("seed", {}), ("stokes", {}), ("stokes", {"viscosity_preconditioner": "amg"})],
+)
+def test_plain_checkpointed_and_resumed_runs_are_equal(tmp_path: Path, method: str, more):
     scene = load_scene("hot_blob", ["time.end=0.003", "time.outputs=[0.0, 0.001, 0.003]"])
-    common = {"particles": 625, "method": method}
+    common = {"particles": 625, "method": method, **more}
 
     def options(**more):
         return MPSOptions.from_dict({**common, **more})
@@ -36,5 +40,14 @@ def test_plain_checkpointed_and_resumed_runs_are_equal(tmp_path: Path, method: s
     for other in (checkpointed, resumed):
         for name in plain.variables:
             assert np.array_equal(plain[name].values, other[name].values, equal_nan=True), name
-        for key in ("amg_rebuilds", "ppe_solves", "ppe_iterations_mean", "ppe_residual_max"):
+        for key in (
+            "amg_rebuilds",
+            "viscosity_amg_rebuilds",
+            "ppe_solves",
+            "ppe_iterations_mean",
+            "ppe_residual_max",
+        ):
             assert plain.attrs[key] == other.attrs[key], key
+    if more:
+        # Two components' hierarchies at least, and the checkpoint's hierarchy restored.
+        assert int(plain.attrs["viscosity_amg_rebuilds"]) >= 2

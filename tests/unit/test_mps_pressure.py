@@ -59,10 +59,11 @@ def test_projected_solve_converges(pressure_system, method):
 
 
 def test_v_cycle_equals_pyamg_preconditioner():
-    """_VCycle skips pyamg's residual norms and smoother checks but must give the same vector."""
+    """VCycle skips pyamg's residual norms and smoother checks but must give the same vector."""
     import pyamg
 
-    from mps.pressure import AMG_OPTIONS, _VCycle, csr_hierarchy
+    from mps.amg import VCycle, csr_hierarchy
+    from mps.pressure import AMG_OPTIONS
 
     A = sp.csr_matrix(pyamg.gallery.poisson((70, 70), format="csr"))
     ml = pyamg.smoothed_aggregation_solver(A, **AMG_OPTIONS)
@@ -72,7 +73,7 @@ def test_v_cycle_equals_pyamg_preconditioner():
     csr_hierarchy(ml)
     assert all(lvl.A.format == "csr" for lvl in ml.levels)
     expected = ml.aspreconditioner(cycle="V") @ b
-    assert np.array_equal(_VCycle(ml)(b), expected)  # same operations in the same order
+    assert np.array_equal(VCycle(ml)(b), expected)  # same operations in the same order
     # BSR Gauss-Seidel multiplies by the inverse diagonal, CSR divides by it: rounding only.
     # Measured 5.0e-16 relative (2026-12-14); bound = a few hundred ulps.
     difference = np.abs(expected - block_sparse).max() / np.abs(block_sparse).max()
