@@ -166,20 +166,8 @@ def measure_viscosity(n: int, prandtl: float, steps: int = 5, warmup: int = 2) -
         load_scene("rayleigh_taylor", [f"physics.Pr={prandtl!r}"]),
         MPSOptions(particles=n, arrangement="hex"),
     )
-    state = stepper.initial_state()
-    for _ in range(warmup):
-        state = stepper.step(state, stepper.stable_dt(state))
-    timer = stepper.timer
-    timer.seconds.clear()
-    timer.calls.clear()
-    iterations = []
-    dt = stepper.stable_dt(state)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        state = stepper.step(state, dt)
-        iterations.append(stepper.implicit_iterations.get("viscosity_solve", 0))
-    step_s = (time.perf_counter() - t0) / steps
-    viscosity_s = timer.seconds.get("viscosity_solve", 0.0) / steps
+    dt, iterations, step_s = bench_viscous.timed_steps(stepper, warmup, steps)
+    viscosity_s = stepper.timer.seconds.get("viscosity_solve", 0.0) / steps
     return {
         "particles": stepper.system.n_fluid,
         "prandtl": prandtl,

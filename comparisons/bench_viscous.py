@@ -25,6 +25,26 @@ WARMUP_STEPS = 5
 STEPS = {2500: 60, 10000: 30}
 
 
+def timed_steps(stepper, warmup: int, steps: int, on_start=None):
+    """`warmup` steps from rest at the stable step, then `steps` at the stable step of that
+    state, timed (the stepper's phase timer cleared between, `on_start` called there):
+    (dt, the viscous solve's iterations of each timed step, wall seconds per timed step)."""
+    state = stepper.initial_state()
+    for _ in range(warmup):
+        state = stepper.step(state, stepper.stable_dt(state))
+    stepper.timer.seconds.clear()
+    stepper.timer.calls.clear()
+    if on_start is not None:
+        on_start()
+    iterations = []
+    dt = stepper.stable_dt(state)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        state = stepper.step(state, dt)
+        iterations.append(stepper.implicit_iterations.get("viscosity_solve", 0))
+    return dt, iterations, (time.perf_counter() - t0) / steps
+
+
 def measure_preconditioner(n: int, preconditioner: str) -> dict[str, float]:
     """One row: STEPS[n] steps of rayleigh_taylor (stokes preset, hexagonal lattice) from rest
     after WARMUP_STEPS, with the given viscous preconditioner."""
@@ -39,27 +59,24 @@ def measure_preconditioner(n: int, preconditioner: str) -> dict[str, float]:
         }
     )
     stepper = prepare(load_scene(SCENE), options)
-    state = stepper.initial_state()
-    for _ in range(WARMUP_STEPS):
-        state = stepper.step(state, stepper.stable_dt(state))
-    timer = stepper.timer
-    timer.seconds.clear()
-    builds = sum(p.rebuilds for p in stepper.viscous_preconditioners.values())
     steps = STEPS[n]
-    iterations = []
-    dt = stepper.stable_dt(state)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        state = stepper.step(state, dt)
-        iterations.append(stepper.implicit_iterations.get("viscosity_solve", 0))
-    step_s = (time.perf_counter() - t0) / steps
+    builds = []
+    dt, iterations, step_s = timed_steps(
+        stepper,
+        WARMUP_STEPS,
+        steps,
+        on_start=lambda: builds.append(
+            sum(p.rebuilds for p in stepper.viscous_preconditioners.values())
+        ),
+    )
+    timer = stepper.timer
     return {
         "particles": stepper.system.n_fluid,
         "preconditioner": preconditioner,
         "viscous_number": dt * stepper.scheme.Pr / stepper.system.l0**2,
         "iterations": float(np.mean(iterations)),
         "viscosity_ms": 1e3 * timer.seconds.get("viscosity_solve", 0.0) / steps,
-        "builds": sum(p.rebuilds for p in stepper.viscous_preconditioners.values()) - builds,
+        "builds": sum(p.rebuilds for p in stepper.viscous_preconditioners.values()) - builds[0],
         "step_s": step_s,
     }
 
