@@ -206,7 +206,8 @@ def study_specs(p: CompositionPlan) -> dict[str, RunSpec]:
 
 
 def second_overturn_specs(p: CompositionPlan) -> dict[str, RunSpec]:
-    """The second-overturn runs (CompositionPlan.second_overturn_particles), by label."""
+    """The second-overturn runs (CompositionPlan.second_overturn_particles from both
+    interfaces, second_overturn_smoothed_particles from the smoothed one), by label."""
     specs: dict[str, RunSpec] = {}
     for smoothing in (0.0, SMOOTHING):
         scene = study_scene(SECOND_OVERTURN_END_TIME, smoothing)
@@ -397,11 +398,11 @@ def run_study(settings: StudySettings) -> StudyResult:
             pareto_rows, PARETO_MEASURES, out_dir / "fig_composition_pareto.png", command
         ),
     ]
-    late_rows, late_agreement = _after_overturn_rows(runs, late_runs, ref, smoothed)
+    late_rows, late_agreement = _after_overturn_rows(runs, late_runs, late_specs, ref, smoothed)
     figures.append(
         after_overturn.figure(
             {"sharp": ref, "smoothed": smoothed},
-            {label: (_interface_of(label), ds) for label, ds in late_runs.items()},
+            {label: (_interface_of(late_specs[label]), ds) for label, ds in late_runs.items()},
             out_dir / "fig_composition_after_overturn.png",
             command,
         )
@@ -429,29 +430,39 @@ def run_study(settings: StudySettings) -> StudyResult:
     return StudyResult("composition", markdown, figures, tables, numbers)
 
 
-def _interface_of(label: str) -> str:
-    """ "sharp" or "smoothed": a second-overturn run's interface (second_overturn_label)."""
-    return "smoothed" if " smoothed " in label else "sharp"
+def _interface_of(spec: RunSpec) -> str:
+    """ "sharp" or "smoothed": the interface a second-overturn run starts from (its scene)."""
+    return "smoothed" if spec.scene_object().composition[0].smoothing > 0.0 else "sharp"
 
 
 def _after_overturn_rows(
     runs: dict[str, xr.Dataset],
     late_runs: dict[str, xr.Dataset],
+    late_specs: dict[str, RunSpec],
     ref: xr.Dataset,
     smoothed: xr.Dataset,
 ) -> tuple[list[dict[str, Any]], dict[str, dict[str, str]]]:
     """The rows of the after-the-first-overturn section (composition_after_overturn): the
     reference's levels from both interfaces, the FiPy runs (sharp, to the scene's end) and the
-    second-overturn MPS runs; and each series' agreement between its two finest."""
+    second-overturn MPS runs (count and interface from their specs); and each series'
+    agreement between its two finest."""
     rows = after_overturn.reference_rows(ref, "sharp")
     rows += after_overturn.reference_rows(smoothed, "smoothed")
     for label, ds in sorted(runs.items(), key=lambda kv: resolution_of(kv[0])):
         if label.startswith("fipy"):
             rows.append(after_overturn.run_row(label, "fipy", resolution_of(label), "sharp", ds))
-    for label, ds in sorted(late_runs.items(), key=lambda kv: int(kv[0].split("N=")[1].split()[0])):
-        n = int(label.split("N=")[1].split()[0])
-        series = f"MPS {STOKES.name}"
-        rows.append(after_overturn.run_row(label, series, math.sqrt(n), _interface_of(label), ds))
+    counts = {label: int(late_specs[label].options["particles"]) for label in late_runs}
+    for label in sorted(late_runs, key=counts.__getitem__):
+        spec = late_specs[label]
+        rows.append(
+            after_overturn.run_row(
+                label,
+                f"MPS {STOKES.name}",
+                math.sqrt(counts[label]),
+                _interface_of(spec),
+                late_runs[label],
+            )
+        )
     rows = after_overturn.with_reference_differences(rows)
     return rows, after_overturn.series_agreement(rows)
 

@@ -221,6 +221,8 @@ def window_mean(t: np.ndarray, vrms: np.ndarray, window: tuple[float, float] = L
     vrms = np.asarray(vrms, dtype=np.float64)
     start, end = window
     inside = (t >= start) & (t <= end) & np.isfinite(vrms)
+    # Covered: samples within 1 time unit (two diagnostics intervals of rayleigh_taylor) of
+    # both ends.
     if np.count_nonzero(inside) < 2 or t[inside][0] > start + 1.0 or t[inside][-1] < end - 1.0:
         return math.nan
     ti, vi = t[inside], vrms[inside]
