@@ -23,6 +23,25 @@ def hierarchy_is_stale(baseline: int | None, last_iterations: int) -> bool:
     )
 
 
+def matrix_arrays(matrix: sp.csr_matrix | None) -> tuple[dict[str, np.ndarray], dict[str, int]]:
+    """A hierarchy's matrix as checkpoint arrays and attributes (a hierarchy is a function
+    of its matrix, see seeded_aggregation_solver); `matrix_from_arrays` reads them back."""
+    if matrix is None:
+        return {}, {"amg": 0}
+    arrays = {"amg_indptr": matrix.indptr, "amg_indices": matrix.indices, "amg_data": matrix.data}
+    return arrays, {"amg": 1, "amg_size": matrix.shape[0]}
+
+
+def matrix_from_arrays(arrays, attrs) -> sp.csr_matrix | None:
+    """The matrix `matrix_arrays` wrote, None if there was none."""
+    if not int(attrs["amg"]):
+        return None
+    n = int(attrs["amg_size"])
+    return sp.csr_matrix(
+        (arrays["amg_data"], arrays["amg_indices"], arrays["amg_indptr"]), shape=(n, n)
+    )
+
+
 def seeded_aggregation_solver(matrix: sp.csr_matrix, **options):
     """pyamg's smoothed-aggregation hierarchy of `matrix`, reproducibly, with CSR levels.
 

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mps.kernels import operators as ops
+from mps.scene_schema import WALL_NAMES
 from mps.wall_flux import wall_nusselt_fit
 
 if TYPE_CHECKING:
@@ -33,11 +34,13 @@ def state_diagnostics(stepper: Stepper, state: State, names: tuple[str, ...]) ->
     for name, component in (("mean_u_over_vrms", state.u), ("mean_v_over_vrms", state.v)):
         if name in names:
             out[name] = float(component.mean()) / vrms if vrms > 0.0 else 0.0
+    if "nusselt_volume" in names:
+        out["nusselt_volume"] = volume_nusselt(s.scene, state.v, state.T)
     if "heat_content" in names:
         out["heat_content"] = float(state.T.sum() * area)
-    for name in names:
-        if name.startswith("nusselt_"):
-            out[name] = wall_nusselt(stepper, state, name[len("nusselt_") :])
+    for wall in WALL_NAMES:
+        if f"nusselt_{wall}" in names:
+            out[f"nusselt_{wall}"] = wall_nusselt(stepper, state, wall)
     if "dt" in names:
         out["dt"] = float(state.dt)
     if "ppe_iterations" in names:
@@ -71,6 +74,38 @@ def state_diagnostics(stepper: Stepper, state: State, names: tuple[str, ...]) ->
             )
             out["divergence_rms"] = float(np.sqrt(np.mean(div * div)))
     return out
+
+
+def heated_from_below(scene) -> bool:
+    """Whether the box is heated from below: bottom and top at fixed, different temperatures
+    and insulated sides, so that the mean upward heat flux over the box is the Nusselt number
+    times the conductive flux (T_bottom - T_top) / Ly."""
+    walls = dict(scene.walls)
+    bottom, top = walls["bottom"], walls["top"]
+    return (
+        bottom.fixed_temperature
+        and top.fixed_temperature
+        and float(bottom.temperature) != float(top.temperature)
+        and not walls["left"].fixed_temperature
+        and not walls["right"].fixed_temperature
+    )
+
+
+def volume_nusselt(scene, v: np.ndarray, T: np.ndarray) -> float:
+    """1 + Ly <v (T - <T>)> / (T_bottom - T_top), the box-mean upward heat flux over the
+    conductive one (thermal-diffusion units, kappa = 1), over the fluid particles.
+
+    The box-mean of -dT/dy is (T_bottom - T_top) / Ly for any field with those wall values, so
+    this is the mean of the advective flux plus 1. The exact flow has <v> = 0, where centring T
+    changes nothing; the MPS velocity field's <v> is not zero (mean_v_over_vrms), and the
+    uncentred 1 + <v T> carries the bias <v> <T> (<T> ~ 0.5). Measured 2026-12-17 on benard,
+    N = 2,500 from the relaxed arrangement, the best preset, 16 snapshots over t = 0.3-0.6:
+    centred 4.79-4.87 (std 0.018) against uncentred 4.60-4.96 (std 0.104); FiPy 64 x 64, whose
+    <v> is ~1e-7, reads 4.859 both ways over t = 0.5-0.6, its wall value 4.885.
+    """
+    walls = dict(scene.walls)
+    drop = float(walls["bottom"].temperature) - float(walls["top"].temperature)
+    return 1.0 + scene.Ly * float(np.mean(v * (T - T.mean()))) / drop
 
 
 def wall_nusselt(stepper: Stepper, state: State, wall: str) -> float:

@@ -150,6 +150,7 @@ def diffuse(
     method: str,
     source: np.ndarray | None,
     phase: str,
+    tolerance: float = 0.0,
     scale: float = 0.0,
     guess: np.ndarray | None = None,
     preconditioner: ViscousPreconditioner | None = None,
@@ -160,7 +161,9 @@ def diffuse(
     level as the fluid values they reflect. `scale`: the size of the field phi is a part
     of (the speed, for a velocity component), for the implicit solve's absolute floor.
     `guess`: the implicit solve's start (default: the right-hand side). `preconditioner`:
-    the implicit solve's reused AMG (mps.viscous_amg; default Jacobi).
+    the implicit solve's reused AMG (mps.viscous_amg; default Jacobi). `tolerance`: the
+    implicit solve's relative residual (its own option, MPSOptions.solve_tolerance); `phase`
+    names the timer phase only.
     """
     s = stepper.system
     c = s.constants
@@ -187,8 +190,8 @@ def diffuse(
         return out
     L, diag = stepper._fluid_laplacian(hood)
     alpha = dt * diffusivity
-    # phase "viscosity_solve" or "diffusion_solve": the solve's own tolerance option.
-    tolerance = stepper.options.solve_tolerance(phase.removesuffix("_solve"))
+    if not tolerance > 0.0:
+        raise ValueError(f"diffuse: tolerance = {tolerance!r}: an implicit solve needs one > 0")
     with stepper.timer.phase(phase):
         nf = L.shape[0]
         # Ghost values are sign * (mirror @ phi) + offset, taken implicitly: the matrix

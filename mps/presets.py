@@ -45,7 +45,12 @@
   (N = 2,500, jittered lattice, at-particles RMS error of T at t = 0.005) it reads 0.0071 /
   0.0050 / 0.0052 / 0.0109 at Courant 0.4 / 0.2 / 0.1 / 0.05, its error doubling as the step
   halves below 0.1, where the best preset's falls (0.0071 / 0.0056 / 0.0053 at 0.2 / 0.1 /
-  0.05).
+  0.05). Its viscous solve is preconditioned by a reused AMG V-cycle (mps.viscous_amg), whose
+  iterations do not grow with N where Jacobi's do (dt Pr / l0^2 >> 1): measured 2026-12-17 on
+  rayleigh_taylor, about 4 BiCGSTAB iterations at N = 2,500 and 10,000 against Jacobi's 23
+  and 48, the step 0.71x and 0.50x Jacobi's (reports/bench/mps.md); end to end, N = 2,500 to
+  t = 300 (6,837 steps, 15 hierarchy builds), viscous time 71.6 s against 104.3 s with the
+  first vrms maximum the same to 4 digits; N = 10,000 to t = 5, 16.2 s against 30.0 s.
 
 A preset is sugar for its option values: MPSOptions.from_dict({"method": "best", ...})
 is the options of the preset updated with the other keys given (flags override the
@@ -78,6 +83,7 @@ PRESETS["stokes"] = {
     **{k: v for k, v in PRESETS["best"].items() if k != "ppe_relaxation_scaling"},
     "ppe_source": "mixed",
     "pressure_increment": 0.99,
+    "viscosity_preconditioner": "amg",
 }
 
 # Options that say where a run starts and how it is run, not which method it is.

@@ -14,7 +14,13 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from mps.amg import VCycle, hierarchy_is_stale, seeded_aggregation_solver
+from mps.amg import (
+    VCycle,
+    hierarchy_is_stale,
+    matrix_arrays,
+    matrix_from_arrays,
+    seeded_aggregation_solver,
+)
 from mps.kernels import operators as ops
 from mps.timing import Timer
 
@@ -178,13 +184,9 @@ class PressureSolver:
             "last_iterations": self._last_iterations,
             "rebuilds": self.rebuilds,
             "force_rebuild": int(self._force_rebuild),
-            "amg": int(self._amg_matrix is not None),
         }
-        if self._amg_matrix is not None:
-            m = self._amg_matrix
-            arrays.update(amg_indptr=m.indptr, amg_indices=m.indices, amg_data=m.data)
-            attrs["amg_size"] = m.shape[0]
-        return arrays, attrs
+        matrix_data, matrix_attrs = matrix_arrays(self._amg_matrix)
+        return {**arrays, **matrix_data}, {**attrs, **matrix_attrs}
 
     def restore_carried_state(self, arrays, attrs) -> None:
         """Continue from `carried_state()` (the hierarchy is rebuilt from its matrix)."""
@@ -195,11 +197,8 @@ class PressureSolver:
         self.rebuilds = int(attrs["rebuilds"])
         self._force_rebuild = bool(int(attrs["force_rebuild"]))
         self._ml = self._amg_matrix = None
-        if int(attrs["amg"]):
-            n = int(attrs["amg_size"])
-            matrix = sp.csr_matrix(
-                (arrays["amg_data"], arrays["amg_indices"], arrays["amg_indptr"]), shape=(n, n)
-            )
+        matrix = matrix_from_arrays(arrays, attrs)
+        if matrix is not None:
             with self.timer.phase("ppe_setup"):
                 self._build_hierarchy(matrix)
 

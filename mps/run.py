@@ -30,6 +30,7 @@ import xarray as xr
 
 from mps import driver, io
 from mps.arrangements import arrangement_sha256, resolve
+from mps.diagnostics import heated_from_below
 from mps.driver import TIME_EPS, RunStopped, checkpoint_path, lastgood_path
 from mps.options import MPSOptions, OptionsError
 from mps.particles import build_system
@@ -85,6 +86,8 @@ def diagnostic_names(stepper: Stepper) -> tuple[str, ...]:
         names += ["mean_u_over_vrms", "mean_v_over_vrms"]
     if sc.energy:
         names += [f"nusselt_{w}" for w, wall in scene.walls if wall.fixed_temperature]
+        if sc.flow and heated_from_below(scene):
+            names.append("nusselt_volume")
         names.append("heat_content")
     names.append("dt")
     if sc.flow:

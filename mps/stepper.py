@@ -408,6 +408,7 @@ class Stepper:
                 sc.viscosity,
                 force_u,
                 "viscosity_solve",
+                tolerance=self.options.solve_tolerance("viscosity"),
                 scale=speed,
                 guess=self._implicit_guess("u", state, state.u, dt),
                 preconditioner=self.viscous_preconditioners.get("u"),
@@ -422,6 +423,7 @@ class Stepper:
                 sc.viscosity,
                 force,
                 "viscosity_solve",
+                tolerance=self.options.solve_tolerance("viscosity"),
                 scale=speed,
                 guess=self._implicit_guess("v", state, state.v, dt),
                 preconditioner=self.viscous_preconditioners.get("v"),
@@ -486,6 +488,7 @@ class Stepper:
                 sc.diffusion,
                 None,
                 "diffusion_solve",
+                tolerance=self.options.solve_tolerance("diffusion"),
                 guess=self._implicit_guess("T", state, state.T, dt),
             )
             self._remember_increment("T", state, state.T, new.T, dt)

@@ -24,7 +24,13 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from mps.amg import VCycle, hierarchy_is_stale, seeded_aggregation_solver
+from mps.amg import (
+    VCycle,
+    hierarchy_is_stale,
+    matrix_arrays,
+    matrix_from_arrays,
+    seeded_aggregation_solver,
+)
 
 SPARSE_RADIUS = 3.0  # in l0; measured 1.5 / 2.1 / 3.0: 10 / 7 / 4-5 iterations at N = 10,000
 # Smoothed aggregation of the non-symmetric M (the folded ghosts), with VCycle's smoothers.
@@ -118,14 +124,9 @@ class ViscousPreconditioner:
             "baseline": -1 if self._baseline is None else self._baseline,
             "last_iterations": self._last_iterations,
             "rebuilds": self.rebuilds,
-            "amg": int(self._matrix is not None),
         }
-        arrays: dict[str, np.ndarray] = {}
-        if self._matrix is not None:
-            m = self._matrix
-            arrays = {"amg_indptr": m.indptr, "amg_indices": m.indices, "amg_data": m.data}
-            attrs["amg_size"] = m.shape[0]
-        return arrays, attrs
+        arrays, matrix_attrs = matrix_arrays(self._matrix)
+        return arrays, {**attrs, **matrix_attrs}
 
     def restore_carried_state(self, arrays, attrs) -> None:
         baseline = int(attrs["baseline"])
@@ -133,9 +134,6 @@ class ViscousPreconditioner:
         self._last_iterations = int(attrs["last_iterations"])
         self.rebuilds = int(attrs["rebuilds"])
         self._ml = self._matrix = None
-        if int(attrs["amg"]):
-            n = int(attrs["amg_size"])
-            matrix = sp.csr_matrix(
-                (arrays["amg_data"], arrays["amg_indices"], arrays["amg_indptr"]), shape=(n, n)
-            )
+        matrix = matrix_from_arrays(arrays, attrs)
+        if matrix is not None:
             self._build(matrix)

@@ -73,6 +73,7 @@ def _tangential_speed_near_bottom(bottom: str, method: str) -> float:
             method,
             None,
             "viscosity_solve",
+            tolerance=stepper.options.solve_tolerance("viscosity"),
         )
     x, y = state.x[: s.n_fluid], state.y[: s.n_fluid]
     near = (y < 2 * s.l0) & (np.abs(x - 0.5) < 0.2)

@@ -346,7 +346,9 @@ def test_implicit_solve_of_a_round_off_component():
         None,
         "viscosity_solve",
     )
-    out = stepper.diffuse(*args, scale=100.0)
+    out = stepper.diffuse(
+        *args, tolerance=stepper.options.solve_tolerance("viscosity"), scale=100.0
+    )
     assert np.all(np.isfinite(out))
     assert np.abs(out).max() < 10 * np.abs(phi).max()  # measured 3.8e-13 for max |phi| 3.8e-13
 
