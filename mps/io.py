@@ -45,7 +45,6 @@ DIAGNOSTIC_NAMES = (
     "nusselt_right",
     "nusselt_bottom",
     "nusselt_top",
-    "nusselt_volume",
     "heat_content",
     "dt",
     "density_deviation_max",
