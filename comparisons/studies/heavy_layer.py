@@ -100,12 +100,15 @@ class HeavyPlan:
     # Every grid FiPy runs the heavy layer on, and the Benard references run on: each
     # finding is shown at two or more resolutions, and labelled where they disagree.
     ladder: tuple[int, ...] = ()
+    # The particle counts both MPS methods run Benard at, from arrangement (a) (shipped at
+    # these counts, mps.relaxed), for the steady values at two resolutions.
+    benard_counts: tuple[int, ...] = ()
 
 
 def plan(quick: bool) -> HeavyPlan:
     if quick:
-        return HeavyPlan(2500, 64, END_TIME, 0.02, ladder=(64, 128))
-    return HeavyPlan(2500, 128, END_TIME, 0.02, ladder=(64, 128, 256))
+        return HeavyPlan(2500, 64, END_TIME, 0.02, ladder=(64, 128), benard_counts=(625, 2500))
+    return HeavyPlan(2500, 128, END_TIME, 0.02, ladder=(64, 128, 256), benard_counts=(625, 2500))
 
 
 def ladder_label(solver: str, scene: str, n: int, p: HeavyPlan) -> str:
@@ -113,9 +116,16 @@ def ladder_label(solver: str, scene: str, n: int, p: HeavyPlan) -> str:
     return f"{solver} {scene}" if n == p.grid else f"{solver} {scene} {n}"
 
 
+def particle_ladder_label(solver: str, n: int, p: HeavyPlan) -> str:
+    """The label of an MPS benard run at n particles: the plan's own count keeps the plain
+    label."""
+    return f"{solver} benard" if n == p.particles else f"{solver} benard N={n}"
+
+
 # The Benard references are the costliest runs of the ladder (py-pde at 128 x 128: 264 s);
 # their steady values are compared at the two coarsest levels.
 BENARD_LADDER_LEVELS = 2
+BENARD_LADDER_MEASURES = ("nusselt_bottom", "nusselt_volume", "vrms")
 
 
 def study_specs(p: HeavyPlan) -> dict[str, RunSpec]:
@@ -135,6 +145,13 @@ def study_specs(p: HeavyPlan) -> dict[str, RunSpec]:
             specs[f"{solver} benard"] = RunSpec(
                 solver, scenes["benard"], {"grid": p.grid}, label=f"{solver} benard"
             )
+    for n in p.benard_counts:
+        if n == p.particles:
+            continue
+        label = particle_ladder_label("mps", n, p)
+        specs[label] = mps_spec(scenes["benard"], n, ARRANGEMENT, label)
+        label = particle_ladder_label(VARIANT_SOLVER, n, p)
+        specs[label] = mps_spec(scenes["benard"], n, ARRANGEMENT, label, **VARIANT_OPTIONS)
     for n in p.ladder:
         if n == p.grid:
             continue
@@ -365,26 +382,30 @@ def ladder_numbers(runs: dict[str, xr.Dataset], p: HeavyPlan) -> dict[str, Any]:
     labels = {m: agreement_label([r[m] for r in fipy_rows]) for m in CONVERGED_MEASURES}
     labels["maxima_after_first"] = _count_label([r["maxima_after_first"] for r in fipy_rows])
     benard_rows, benard_labels = [], {}
+    ladders = {
+        solver: [(f"N = {n}", particle_ladder_label(solver, n, p)) for n in p.benard_counts]
+        for solver in ("mps", VARIANT_SOLVER)
+    }
     for solver in BENARD_REFERENCES:
-        levels = [
-            (n, runs[label])
+        ladders[solver] = [
+            (f"{n} x {n}", ladder_label(solver, "benard", n, p))
             for n in p.ladder[:BENARD_LADDER_LEVELS]
-            if (label := ladder_label(solver, "benard", n, p)) in runs
         ]
-        values = [(n, steady_values(ds), wall_time(ds)) for n, ds in levels]
-        for n, v, w in values:
+    for solver, ladder in ladders.items():
+        values = [
+            (resolution, steady_values(runs[label]), wall_time(runs[label]))
+            for resolution, label in ladder
+            if label in runs
+        ]
+        for resolution, v, w in values:
             benard_rows.append(
-                {
-                    "solver": solver,
-                    "grid": n,
-                    "nusselt_bottom": v["nusselt_bottom"],
-                    "vrms": v["vrms"],
-                    "wall_time": w,
-                }
+                {"solver": solver, "resolution": resolution}
+                | {name: v[name] for name in BENARD_LADDER_MEASURES}
+                | {"wall_time": w}
             )
         benard_labels[solver] = {
             name: agreement_label([v[name] for _, v, _ in values])
-            for name in ("nusselt_bottom", "vrms")
+            for name in BENARD_LADDER_MEASURES
         }
     return {
         "rows": rows,
@@ -426,6 +447,7 @@ def steady_table_rows(rows: list[dict[str, Any]]) -> list[str]:
     differences = steady_differences(rows)
     return [
         f"| {r['solver']} | {r['nusselt_bottom']:.4g} | {r['nusselt_top']:.4g} "
+        f"| {r['nusselt_volume']:.4g} | {r['nusselt_volume'] / r['nusselt_bottom'] - 1.0:+.1%} "
         f"| {r['vrms']:.4g} | {r['nusselt_bottom_spread']:.1e} / {r['vrms_spread']:.1e} "
         f"| {differences[r['solver']][0]:+.1%} | {differences[r['solver']][1]:+.1%} "
         f"| {r['wall_time']:.1f} | {_one_fit_text(r)} |"
@@ -512,11 +534,15 @@ def _markdown(numbers: dict[str, Any], command: str) -> str:
         "fitted at each snapshot in the window to the particles within 2 l0 of the wall with "
         "modes along it (`mps.wall_flux.wall_nusselt_fit`); the run's own diagnostic is "
         "the same fit at its diagnostics' samples (last column; the grid references' Nu is "
-        "their one-sided wall gradient):",
+        "their one-sided wall gradient). Nu volume is the box-mean heat flux 1 + "
+        "<v (T - <T>)> at the same snapshots (`mps.diagnostics.volume_nusselt`, in every MPS "
+        "run file as `nusselt_volume`): centring T keeps out the bias <v> <T> of a velocity "
+        "field whose mean <v> is not the exact flow's zero; at steady state it equals the wall "
+        "value, so volume - wall measures how far a solver's two fluxes disagree:",
         "",
-        "| solver | Nu bottom | Nu top | vrms | spread Nu / vrms | Nu bottom diff | "
-        "vrms diff | wall s | MPS one-fit Nu bottom |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| solver | Nu bottom | Nu top | Nu volume | volume - wall | vrms | spread Nu / vrms "
+        "| Nu bottom diff | vrms diff | wall s | MPS one-fit Nu bottom |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     lines += steady_table_rows(numbers["steady"])
     lines += converged_section(numbers["converged"], p)
@@ -542,8 +568,8 @@ def converged_section(c: dict[str, Any], p: HeavyPlan) -> list[str]:
         "",
         "### Measures that can converge",
         "",
-        f"FiPy on {', '.join(f'{n} x {n}' for n in p.ladder)}; MPS at N = {p.particles} only "
-        "(arrangement (a) exists at that count alone). Heavy fraction above y = "
+        f"FiPy on {', '.join(f'{n} x {n}' for n in p.ladder)}; MPS at N = {p.particles} only. "
+        "Heavy fraction above y = "
         f"{HEAVY_HEIGHT:g} and mean height at t = {', '.join(f'{t:g}' for t in EARLY_TIMES)}; "
         f"statistics over the chaotic window t = {CHAOTIC_WINDOW[0]:g} to "
         f"{CHAOTIC_WINDOW[1]:g}. Last column: whether FiPy's two finest levels agree within "
@@ -564,18 +590,21 @@ def converged_section(c: dict[str, Any], p: HeavyPlan) -> list[str]:
     if c["benard_rows"]:
         lines += [
             "",
-            "Benard's steady Nu (bottom) and vrms of each reference at two resolutions:",
+            "Benard's steady Nu (bottom wall and volume) and vrms of each solver at two "
+            "resolutions (MPS from arrangement (a); labels compare the two finest within "
+            f"{AGREEMENT:.0%}):",
             "",
-            "| solver | grid | Nu bottom | vrms | wall s |",
-            "|---|---|---|---|---|",
+            "| solver | resolution | Nu bottom | Nu volume | vrms | wall s |",
+            "|---|---|---|---|---|---|",
         ]
         lines += [
-            f"| {r['solver']} | {r['grid']} | {r['nusselt_bottom']:.5g} | {r['vrms']:.5g} | "
-            f"{r['wall_time']:.0f} |"
+            f"| {r['solver']} | {r['resolution']} | {r['nusselt_bottom']:.5g} "
+            f"| {r['nusselt_volume']:.5g} | {r['vrms']:.5g} | {r['wall_time']:.0f} |"
             for r in c["benard_rows"]
         ]
         lines += [""] + [
-            f"- {solver}: Nu {labels['nusselt_bottom']}; vrms {labels['vrms']}."
+            f"- {solver}: Nu bottom {labels['nusselt_bottom']}; Nu volume "
+            f"{labels['nusselt_volume']}; vrms {labels['vrms']}."
             for solver, labels in c["benard_labels"].items()
         ]
     return lines

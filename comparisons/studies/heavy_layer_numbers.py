@@ -18,6 +18,7 @@ from scipy.signal import find_peaks
 
 from comparisons import metrics
 from comparisons.studies.common import snapshot_at
+from mps.diagnostics import volume_nusselt
 from mps.io import KIND_FLUID, scene_of
 from mps.relaxed import regular_samples
 from mps.wall_flux import wall_nusselt_fit
@@ -98,7 +99,9 @@ def steady_values(ds: xr.Dataset, window: float = STEADY_WINDOW) -> dict[str, fl
     from the snapshots in the window by mps.wall_flux.wall_nusselt_fit, whose along-wall
     modes keep the particles' uneven spacing out of the wall mean. The run's own
     diagnostic, the same fit at the diagnostics' samples, is kept beside it as
-    nusselt_<wall>_diagnostic.
+    nusselt_<wall>_diagnostic. Every run: the volume Nusselt number 1 + Ly <v (T - <T>)> / dT
+    (mps.diagnostics.volume_nusselt) from the snapshots in the window, the fluid particles'
+    or the cells' values (a uniform grid's cell mean is its volume mean).
     """
     t = ds["t_diag"].values
     last = t >= t[-1] - window * (1.0 - 1e-9)
@@ -110,14 +113,20 @@ def steady_values(ds: xr.Dataset, window: float = STEADY_WINDOW) -> dict[str, fl
         for name in ("nusselt_bottom", "nusselt_top", "vrms", "kinetic_energy")
         if name in ds
     }
+    scene = scene_of(ds)
+    times = ds["time"].values
+    snapshots = np.flatnonzero(times >= times[-1] - window * (1.0 - 1e-9))
+    # read once: .values of a file-backed variable reads the whole array each time
+    v, T = (ds[name].values[snapshots].reshape(snapshots.size, -1) for name in ("v", "T"))
     if particles:
-        scene = scene_of(ds)
-        l0 = float(ds.attrs["mps_l0"])
-        times = ds["time"].values
-        snapshots = np.flatnonzero(times >= times[-1] - window * (1.0 - 1e-9))
         fluid = ds["kind"].values == KIND_FLUID
-        # read once: .values of a file-backed variable reads the whole array each time
-        x, y, T = (ds[name].values[snapshots][:, fluid] for name in ("x", "y", "T"))
+        v, T = v[:, fluid], T[:, fluid]
+    series["nusselt_volume"] = np.array(
+        [volume_nusselt(scene, v[k], T[k]) for k in range(v.shape[0])]
+    )
+    if particles:
+        l0 = float(ds.attrs["mps_l0"])
+        x, y = (ds[name].values[snapshots][:, fluid] for name in ("x", "y"))
         for wall in ("bottom", "top"):
             name = f"nusselt_{wall}"
             if name not in series:

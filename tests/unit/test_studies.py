@@ -418,6 +418,7 @@ def test_steady_benard_rows_differ_from_the_references_mean():
             "solver": solver,
             "nusselt_bottom": nu,
             "nusselt_top": -nu,
+            "nusselt_volume": 0.96 * nu,
             "vrms": vrms,
             "nusselt_bottom_spread": 0.0,
             "vrms_spread": 0.0,
@@ -429,9 +430,27 @@ def test_steady_benard_rows_differ_from_the_references_mean():
     rows.append(row("pypde", 4.5, 40.0))
     rows[0]["nusselt_bottom_diagnostic"] = 5.25
     lines = heavy_layer.steady_table_rows(rows)
-    assert lines[0].split("|")[6:8] == [" +10.0% ", " -5.0% "]
-    assert lines[1].split("|")[6:8] == [" -11.1% ", " -2.5% "]
-    assert lines[0].split("|")[9] == " 5.25 " and lines[1].split("|")[9] == "  "
+    assert lines[0].split("|")[8:10] == [" +10.0% ", " -5.0% "]
+    assert lines[1].split("|")[8:10] == [" -11.1% ", " -2.5% "]
+    assert lines[0].split("|")[11] == " 5.25 " and lines[1].split("|")[11] == "  "
+    # the volume Nusselt number and its difference from the wall value
+    assert lines[0].split("|")[4:6] == [" 4.752 ", " -4.0% "]
+
+
+def test_heavy_layer_study_runs_benard_at_two_particle_counts_for_both_methods():
+    from comparisons.studies import heavy_layer
+
+    for quick in (True, False):
+        p = heavy_layer.plan(quick=quick)
+        specs = heavy_layer.study_specs(p)
+        assert len(p.benard_counts) >= 2 and p.particles in p.benard_counts
+        for n in p.benard_counts:
+            for solver in ("mps", heavy_layer.VARIANT_SOLVER):
+                spec = specs[heavy_layer.particle_ladder_label(solver, n, p)]
+                assert spec.scene_name == "benard" and spec.options["particles"] == n
+                assert spec.options["arrangement"] == heavy_layer.ARRANGEMENT
+                gradient = "corrected" if solver != "mps" else "min-reference"
+                assert spec.options["gradient"] == gradient
 
 
 def test_heavy_layer_study_runs_the_variant_on_both_scenes():
