@@ -444,7 +444,14 @@ def heavy_layer_verdict(n: dict[str, Any]) -> Verdict:
     floor_text = (
         f"FiPy levels {', '.join(r['run'] for r in fipy)}: first maximum's value "
         f"{labels['first_max_kinetic_energy']}; maxima after the first "
-        f"{labels['maxima_after_first']}; MPS at one count"
+        f"{labels['maxima_after_first']}; "
+        + (
+            "; ".join(
+                f"{solver} counts: first maximum's value {m['first_max_kinetic_energy']}"
+                for solver, m in c.get("mps_labels", {}).items()
+            )
+            or "MPS at one count"
+        )
     )
     later = ", ".join(f"{r['run']} {r['maxima_after_first']:.0f}" for r in (*mps, finest))
     reference_ke = finest["first_max_kinetic_energy"]

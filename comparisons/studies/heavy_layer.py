@@ -103,12 +103,15 @@ class HeavyPlan:
     # The particle counts both MPS methods run Benard at, from arrangement (a) (shipped at
     # these counts, mps.relaxed), for the steady values at two resolutions.
     benard_counts: tuple[int, ...] = ()
+    # ... and the heavy layer, for its converged measures at two resolutions.
+    heavy_counts: tuple[int, ...] = ()
 
 
 def plan(quick: bool) -> HeavyPlan:
+    counts = {"benard_counts": (625, 2500), "heavy_counts": (2500, 10000)}
     if quick:
-        return HeavyPlan(2500, 64, END_TIME, 0.02, ladder=(64, 128), benard_counts=(625, 2500))
-    return HeavyPlan(2500, 128, END_TIME, 0.02, ladder=(64, 128, 256), benard_counts=(625, 2500))
+        return HeavyPlan(2500, 64, END_TIME, 0.02, ladder=(64, 128), **counts)
+    return HeavyPlan(2500, 128, END_TIME, 0.02, ladder=(64, 128, 256), **counts)
 
 
 def ladder_label(solver: str, scene: str, n: int, p: HeavyPlan) -> str:
@@ -116,10 +119,10 @@ def ladder_label(solver: str, scene: str, n: int, p: HeavyPlan) -> str:
     return f"{solver} {scene}" if n == p.grid else f"{solver} {scene} {n}"
 
 
-def particle_ladder_label(solver: str, n: int, p: HeavyPlan) -> str:
-    """The label of an MPS benard run at n particles: the plan's own count keeps the plain
-    label."""
-    return f"{solver} benard" if n == p.particles else f"{solver} benard N={n}"
+def particle_ladder_label(solver: str, n: int, p: HeavyPlan, scene: str = "benard") -> str:
+    """The label of an MPS run of `scene` at n particles: the plan's own count keeps the
+    plain label."""
+    return f"{solver} {scene}" if n == p.particles else f"{solver} {scene} N={n}"
 
 
 # The Benard references are the costliest runs of the ladder (py-pde at 128 x 128: 264 s);
@@ -152,6 +155,13 @@ def study_specs(p: HeavyPlan) -> dict[str, RunSpec]:
         specs[label] = mps_spec(scenes["benard"], n, ARRANGEMENT, label)
         label = particle_ladder_label(VARIANT_SOLVER, n, p)
         specs[label] = mps_spec(scenes["benard"], n, ARRANGEMENT, label, **VARIANT_OPTIONS)
+    for n in p.heavy_counts:
+        if n == p.particles:
+            continue
+        label = particle_ladder_label("mps", n, p, "heavy_layer")
+        specs[label] = mps_spec(scenes["heavy_layer"], n, ARRANGEMENT, label)
+        label = particle_ladder_label(VARIANT_SOLVER, n, p, "heavy_layer")
+        specs[label] = mps_spec(scenes["heavy_layer"], n, ARRANGEMENT, label, **VARIANT_OPTIONS)
     for n in p.ladder:
         if n == p.grid:
             continue
@@ -370,15 +380,26 @@ def ladder_numbers(runs: dict[str, xr.Dataset], p: HeavyPlan) -> dict[str, Any]:
         for n, ds in fipy
     ]
     fipy_rows = list(rows)
-    for label in ("mps heavy_layer", VARIANT_LABEL):
-        if label in runs:
-            rows.append(
-                {
-                    "run": f"{label} N={p.particles}",
-                    **converged_measures(runs[label]),
-                    "wall_time": wall_time(runs[label]),
-                }
-            )
+    mps_labels: dict[str, dict[str, str]] = {}
+    for solver in ("mps", VARIANT_SOLVER):
+        method_rows = []
+        for n in p.heavy_counts or (p.particles,):
+            label = particle_ladder_label(solver, n, p, "heavy_layer")
+            if label in runs:
+                method_rows.append(
+                    {
+                        "run": f"{solver} heavy_layer N={n}",
+                        **converged_measures(runs[label]),
+                        "wall_time": wall_time(runs[label]),
+                    }
+                )
+        rows += method_rows
+        mps_labels[solver] = {
+            m: agreement_label([r[m] for r in method_rows]) for m in CONVERGED_MEASURES
+        }
+        mps_labels[solver]["maxima_after_first"] = _count_label(
+            [r["maxima_after_first"] for r in method_rows]
+        )
     labels = {m: agreement_label([r[m] for r in fipy_rows]) for m in CONVERGED_MEASURES}
     labels["maxima_after_first"] = _count_label([r["maxima_after_first"] for r in fipy_rows])
     benard_rows, benard_labels = [], {}
@@ -410,6 +431,7 @@ def ladder_numbers(runs: dict[str, xr.Dataset], p: HeavyPlan) -> dict[str, Any]:
     return {
         "rows": rows,
         "labels": labels,
+        "mps_labels": mps_labels,
         "benard_rows": benard_rows,
         "benard_labels": benard_labels,
     }
@@ -564,28 +586,39 @@ def converged_section(c: dict[str, Any], p: HeavyPlan) -> list[str]:
     """The measures that can converge, per FiPy level and MPS run, with their labels; the
     Benard references' steady values on two levels."""
     runs = [r["run"] for r in c["rows"]]
+    mps_methods = list(c.get("mps_labels", {}))
     lines = [
         "",
         "### Measures that can converge",
         "",
-        f"FiPy on {', '.join(f'{n} x {n}' for n in p.ladder)}; MPS at N = {p.particles} only. "
+        f"FiPy on {', '.join(f'{n} x {n}' for n in p.ladder)}; MPS (both methods, from "
+        f"arrangement (a)) at N = {', '.join(f'{n:,}' for n in p.heavy_counts or (p.particles,))}. "
         "Heavy fraction above y = "
         f"{HEAVY_HEIGHT:g} and mean height at t = {', '.join(f'{t:g}' for t in EARLY_TIMES)}; "
         f"statistics over the chaotic window t = {CHAOTIC_WINDOW[0]:g} to "
-        f"{CHAOTIC_WINDOW[1]:g}. Last column: whether FiPy's two finest levels agree within "
-        f"{AGREEMENT:.0%} (the maxima count: whether they find the same count). This, not "
-        "the maxima count, is the primary composition answer of this scene.",
+        f"{CHAOTIC_WINDOW[1]:g}. Last columns: whether FiPy's two finest levels, and each MPS "
+        f"method's two largest counts, agree within {AGREEMENT:.0%} (the maxima count: "
+        "whether they find the same count). This, not the maxima count, is the primary "
+        "composition answer of this scene.",
         "",
-        "| measure | " + " | ".join(runs) + " | FiPy levels |",
-        "|---|" + "---|" * (len(runs) + 1),
+        "| measure | " + " | ".join(runs) + " | FiPy levels | " + " | ".join(mps_methods) + " |",
+        "|---|" + "---|" * (len(runs) + 1 + len(mps_methods)),
     ]
     for m in (*CONVERGED_MEASURES, "maxima_after_first"):
         cells = [format_number(r[m], ".4g") for r in c["rows"]]
-        lines.append(f"| {m} | " + " | ".join(cells) + f" | {c['labels'][m]} |")
+        agreement = [c["mps_labels"][solver][m] for solver in mps_methods]
+        lines.append(
+            f"| {m} | "
+            + " | ".join(cells)
+            + f" | {c['labels'][m]} | "
+            + " | ".join(agreement)
+            + " |"
+        )
     lines.append(
         "| wall time (s) | "
         + " | ".join(format_number(r["wall_time"], ".0f") for r in c["rows"])
         + " | |"
+        + " |" * len(mps_methods)
     )
     if c["benard_rows"]:
         lines += [

@@ -263,6 +263,9 @@ def _heavy_numbers():
                 "first_max_kinetic_energy": "converged (0.5% between the two finest)",
                 "maxima_after_first": "not converged (5 / 2 by level)",
             },
+            "mps_labels": {
+                "mps": {"first_max_kinetic_energy": "not converged (9.0% between the two finest)"}
+            },
             "benard_rows": [],
             "benard_labels": {},
         },
@@ -379,6 +382,7 @@ def test_the_verdict_table_has_the_seven_questions_in_order_with_their_links():
     assert "mps heavy_layer N=2500 t = 0.088, KE 787.6" in heavy_row[1]
     assert "first maximum's value converged (0.5% between the two finest)" in heavy_row[2]
     assert "maxima after the first not converged (5 / 2 by level)" in heavy_row[2]
+    assert "mps counts: first maximum's value not converged (9.0% between" in heavy_row[2]
     assert "off FiPy's finest level by: mps heavy_layer N=2500 32%" in heavy_row[3]
     assert "counts mps heavy_layer N=2500 0, fipy 128 x 128 2" in heavy_row[3]
     assert "reference 0.003125 at t = 207.9 (Richardson estimate)" in mixing_row[1]

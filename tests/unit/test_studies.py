@@ -437,17 +437,19 @@ def test_steady_benard_rows_differ_from_the_references_mean():
     assert lines[0].split("|")[4:6] == [" 4.752 ", " -4.0% "]
 
 
-def test_heavy_layer_study_runs_benard_at_two_particle_counts_for_both_methods():
+def test_heavy_layer_study_runs_both_scenes_at_two_particle_counts_for_both_methods():
     from comparisons.studies import heavy_layer
 
     for quick in (True, False):
         p = heavy_layer.plan(quick=quick)
         specs = heavy_layer.study_specs(p)
         assert len(p.benard_counts) >= 2 and p.particles in p.benard_counts
-        for n in p.benard_counts:
+        assert len(p.heavy_counts) >= 2 and p.particles in p.heavy_counts
+        counts = [(n, "benard") for n in p.benard_counts]
+        for n, scene in counts + [(n, "heavy_layer") for n in p.heavy_counts]:
             for solver in ("mps", heavy_layer.VARIANT_SOLVER):
-                spec = specs[heavy_layer.particle_ladder_label(solver, n, p)]
-                assert spec.scene_name == "benard" and spec.options["particles"] == n
+                spec = specs[heavy_layer.particle_ladder_label(solver, n, p, scene)]
+                assert spec.scene_name == scene and spec.options["particles"] == n
                 assert spec.options["arrangement"] == heavy_layer.ARRANGEMENT
                 gradient = "corrected" if solver != "mps" else "min-reference"
                 assert spec.options["gradient"] == gradient
