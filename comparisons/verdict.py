@@ -312,6 +312,11 @@ def pareto_verdict(n: dict[str, Any]) -> Verdict:
         floor_text += (
             f"; MPS beyond N = {best['largest_n']:,} from its fitted error slope "
             f"{best['error_slope']:.2f} in N and wall time ~ N^{best['time_slope']:.2f}"
+            + (
+                f" (fitted to N = {' / '.join(f'{n:,}' for n in best['time_fit_counts'])})"
+                if best.get("time_fit_counts")
+                else ""
+            )
         )
     answer = (
         f"At equal error MPS needs {', '.join(ratios)} wall time"

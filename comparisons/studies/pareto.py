@@ -197,6 +197,10 @@ def equal_error(rows: list[dict[str, Any]], error_floor: float = 0.0) -> dict[st
     return out
 
 
+def _counts(entry: dict[str, Any]) -> str:
+    return " / ".join(f"{n:,}" for n in entry.get("time_fit_counts", []))
+
+
 def equal_error_text(entry: dict[str, Any]) -> str:
     """One `equal_error` entry in words: "<a> / <b> <ratios at errors>" or why there is none."""
     head = f"{entry['a']} / {entry['b']}"
@@ -219,6 +223,9 @@ def equal_error_text(entry: dict[str, Any]) -> str:
     below_floor = entry["error_floor"] > min(r[1] for r in ranges) >= max(r[0] for r in ranges)
     floor = f" above the resolved floor {entry['error_floor']:.1e}" if below_floor else ""
     return f"{head}: no common error{floor} ({entry['a']} {span('a')}, {entry['b']} {span('b')})"
+
+
+COST_FIT_COUNTS = 2  # the largest particle counts the extrapolated wall time is fitted to
 
 
 def answer(rows: list[dict[str, Any]], fits: dict, target_row: dict[str, Any] | None) -> dict:
@@ -248,15 +255,24 @@ def answer(rows: list[dict[str, Any]], fits: dict, target_row: dict[str, Any] | 
             series_fits = fits.get((name, ANSWER_TIME), {})
             fit = series_fits.get("N_at_particles") or series_fits.get("N")
             good = [r for r in group if math.isfinite(r["wall_time"]) and r["wall_time"] > 0]
-            if fit is not None and fit.slope < 0.0 and len(good) >= 2:
+            # The wall time is extrapolated from the two largest counts only: at small N a
+            # run's fixed costs flatten the slope (hot_blob best from (a), one fit over
+            # N = 625 / 2,500 / 10,000: N^1.23 in one rerun, N^0.97 in the next, with the
+            # same code; the steps alone grow as N^0.5 at a fixed Courant number), and a
+            # slope too low makes MPS look cheaper beyond the runs.
+            largest = sorted(good, key=lambda r: r["particles"])[-COST_FIT_COUNTS:]
+            if fit is not None and fit.slope < 0.0 and len(largest) >= 2:
                 n_needed = fit.solve(target)
-                cost = fit_order([r["particles"] for r in good], [r["wall_time"] for r in good])
+                cost = fit_order(
+                    [r["particles"] for r in largest], [r["wall_time"] for r in largest]
+                )
                 entry.update(
                     kind="extrapolated",
                     particles=n_needed,
                     wall_time=cost.predict(n_needed),
                     error_slope=fit.slope,
                     time_slope=cost.slope,
+                    time_fit_counts=[r["particles"] for r in largest],
                     largest_n=max(r["particles"] for r in group),
                     best_error=min(mps_error(r) for r in group),
                 )
@@ -533,7 +549,8 @@ def _answer_lines(result: dict, equal: dict[str, Any]) -> list[str]:
             lines.append(
                 f"- {entry['name']}: not reached up to N = {entry['largest_n']:,} (best "
                 f"{entry['best_error']:.2e}). **Extrapolation** from the fitted error slope "
-                f"{entry['error_slope']:.2f} in N and wall time ~ N^{entry['time_slope']:.2f}: "
+                f"{entry['error_slope']:.2f} in N and wall time ~ N^{entry['time_slope']:.2f} "
+                f"(fitted to N = {_counts(entry)}): "
                 f"N ~ {entry['particles']:.3g}, about {entry['wall_time']:.3g} s "
                 f"({entry['wall_time'] / fipy_time:.3g}x FiPy's time)."
             )

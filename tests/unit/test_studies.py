@@ -156,6 +156,32 @@ def test_pareto_answer_extrapolates_from_the_fitted_order_when_not_reached():
     assert entry["wall_time"] == pytest.approx(2.0 * 64**3, rel=1e-9)
 
 
+def test_pareto_answer_extrapolates_the_wall_time_from_the_two_largest_counts():
+    # The smallest run's fixed costs (here 20 s at N = 625) must not flatten the slope the
+    # wall time is extrapolated with: the two largest counts set it (N^1.5 here).
+    rows = [
+        {
+            "solver": "mps",
+            "variant": "",
+            "arrangement": "lattice",
+            "particles": n,
+            "rms_T": 0.1 * (n / 625) ** -0.5,
+            "wall_time": 2.0 * (n / 625) ** 1.5 + (20.0 if n == 625 else 0.0),
+            "l0": n**-0.5,
+            "time": 0.005,
+            "run": f"N={n}",
+            "resolved": True,
+        }
+        for n in (625, 2500, 10000)
+    ]
+    entry = pareto.answer(rows, conv.orders(rows), _fipy_target(0.1 / 64))["arrangements"][
+        "lattice"
+    ]
+    assert entry["time_slope"] == pytest.approx(1.5, rel=1e-9)
+    assert entry["time_fit_counts"] == [2500, 10000]
+    assert entry["wall_time"] == pytest.approx(2.0 * 64**3, rel=1e-9)
+
+
 def _fipy_target(rms_T: float) -> dict:
     """A resolved FiPy 200 x 200 target row of the Pareto answer (70 s)."""
     return {
