@@ -132,21 +132,7 @@ def test_pareto_front_keeps_only_undominated_points():
 
 
 def test_pareto_answer_extrapolates_from_the_fitted_order_when_not_reached():
-    rows = [
-        {
-            "solver": "mps",
-            "variant": "",
-            "arrangement": "lattice",
-            "particles": n,
-            "rms_T": 0.1 * (n / 625) ** -0.5,
-            "wall_time": 2.0 * (n / 625) ** 1.5,
-            "l0": n**-0.5,
-            "time": 0.005,
-            "run": f"N={n}",
-            "resolved": True,
-        }
-        for n in (625, 2500, 10000)
-    ]
+    rows = _mps_lattice_rows(*_power_law_points())
     target = _fipy_target(0.1 / 64)
     result = pareto.answer(rows, conv.orders(rows), target)
     entry = result["arrangements"]["lattice"]
@@ -159,21 +145,7 @@ def test_pareto_answer_extrapolates_from_the_fitted_order_when_not_reached():
 def test_pareto_answer_extrapolates_the_wall_time_from_the_two_largest_counts():
     # The smallest run's fixed costs (here 20 s at N = 625) must not flatten the slope the
     # wall time is extrapolated with: the two largest counts set it (N^1.5 here).
-    rows = [
-        {
-            "solver": "mps",
-            "variant": "",
-            "arrangement": "lattice",
-            "particles": n,
-            "rms_T": 0.1 * (n / 625) ** -0.5,
-            "wall_time": 2.0 * (n / 625) ** 1.5 + (20.0 if n == 625 else 0.0),
-            "l0": n**-0.5,
-            "time": 0.005,
-            "run": f"N={n}",
-            "resolved": True,
-        }
-        for n in (625, 2500, 10000)
-    ]
+    rows = _mps_lattice_rows(*_power_law_points(fixed_cost_at_625=20.0))
     entry = pareto.answer(rows, conv.orders(rows), _fipy_target(0.1 / 64))["arrangements"][
         "lattice"
     ]
@@ -192,6 +164,18 @@ def _fipy_target(rms_T: float) -> dict:
         "resolved": True,
         "reference_error_rms": 1e-5,
     }
+
+
+def _power_law_points(fixed_cost_at_625: float = 0.0) -> list[tuple[int, float, float]]:
+    """(N, error, wall s) with error ~ N^-1/2 and wall time ~ N^1.5, plus a fixed cost at 625."""
+    return [
+        (
+            n,
+            0.1 * (n / 625) ** -0.5,
+            2.0 * (n / 625) ** 1.5 + (fixed_cost_at_625 if n == 625 else 0.0),
+        )
+        for n in (625, 2500, 10000)
+    ]
 
 
 def _mps_lattice_rows(*points: tuple[int, float, float]) -> list[dict]:
