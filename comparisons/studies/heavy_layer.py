@@ -148,20 +148,15 @@ def study_specs(p: HeavyPlan) -> dict[str, RunSpec]:
             specs[f"{solver} benard"] = RunSpec(
                 solver, scenes["benard"], {"grid": p.grid}, label=f"{solver} benard"
             )
-    for n in p.benard_counts:
-        if n == p.particles:
-            continue
-        label = particle_ladder_label("mps", n, p)
-        specs[label] = mps_spec(scenes["benard"], n, ARRANGEMENT, label)
-        label = particle_ladder_label(VARIANT_SOLVER, n, p)
-        specs[label] = mps_spec(scenes["benard"], n, ARRANGEMENT, label, **VARIANT_OPTIONS)
-    for n in p.heavy_counts:
-        if n == p.particles:
-            continue
-        label = particle_ladder_label("mps", n, p, "heavy_layer")
-        specs[label] = mps_spec(scenes["heavy_layer"], n, ARRANGEMENT, label)
-        label = particle_ladder_label(VARIANT_SOLVER, n, p, "heavy_layer")
-        specs[label] = mps_spec(scenes["heavy_layer"], n, ARRANGEMENT, label, **VARIANT_OPTIONS)
+    # Both MPS methods at the plan's other particle counts (its own count is above).
+    methods = (("mps", {}), (VARIANT_SOLVER, VARIANT_OPTIONS))
+    for name, counts in (("benard", p.benard_counts), ("heavy_layer", p.heavy_counts)):
+        for n in counts:
+            if n == p.particles:
+                continue
+            for solver, options in methods:
+                label = particle_ladder_label(solver, n, p, name)
+                specs[label] = mps_spec(scenes[name], n, ARRANGEMENT, label, **options)
     for n in p.ladder:
         if n == p.grid:
             continue
@@ -383,7 +378,7 @@ def ladder_numbers(runs: dict[str, xr.Dataset], p: HeavyPlan) -> dict[str, Any]:
     mps_labels: dict[str, dict[str, str]] = {}
     for solver in ("mps", VARIANT_SOLVER):
         method_rows = []
-        for n in p.heavy_counts or (p.particles,):
+        for n in p.heavy_counts:
             label = particle_ladder_label(solver, n, p, "heavy_layer")
             if label in runs:
                 method_rows.append(
@@ -592,7 +587,7 @@ def converged_section(c: dict[str, Any], p: HeavyPlan) -> list[str]:
         "### Measures that can converge",
         "",
         f"FiPy on {', '.join(f'{n} x {n}' for n in p.ladder)}; MPS (both methods, from "
-        f"arrangement (a)) at N = {', '.join(f'{n:,}' for n in p.heavy_counts or (p.particles,))}. "
+        f"arrangement (a)) at N = {', '.join(f'{n:,}' for n in p.heavy_counts)}. "
         "Heavy fraction above y = "
         f"{HEAVY_HEIGHT:g} and mean height at t = {', '.join(f'{t:g}' for t in EARLY_TIMES)}; "
         f"statistics over the chaotic window t = {CHAOTIC_WINDOW[0]:g} to "
