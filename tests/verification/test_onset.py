@@ -100,3 +100,125 @@ def test_mps_onset(ra_factor: float):
     keep = regular_samples(ds)
     sigma = measured_growth_rate(ds.t_diag.values[keep], ds.kinetic_energy.values[keep], 0.05)
     assert np.sign(sigma) == np.sign(linear_growth_rate(ra_factor)), sigma
+
+
+# ----------------------------------------------------------------- the linear regime
+# The tests above fit the kinetic energy of an amplitude-0.1 mode. That amplitude is not
+# small: the converged solution itself grows 24 % slower than linear theory at 1.25 Ra_c
+# (projection 32 x 32, measured below), so a 5 % test against theory must be made in the
+# linear regime. There MPS has no noise to rise above (at rest on the lattice its kinetic
+# energy stays ~1e-17 with the best preset), so the mode is seeded at 1e-6 and its own
+# temperature amplitude is fitted, a(t) = <(T - (1 - y)) phi> / <phi^2> with
+# phi = cos(pi x) sin(pi y): on particles the projection also filters whatever else moves.
+LINEAR_AMPLITUDE = 1e-6
+MODE_FIT_FROM = 0.05
+MODE_END = 0.2
+
+
+def linear_onset_scene(ra_factor: float, amplitude: float = LINEAR_AMPLITUDE) -> Scene:
+    """onset_scene to t = 0.2 with a snapshot every 0.01, for the mode fit."""
+    times = tuple(np.round(np.arange(0.0, MODE_END + 1e-9, 0.01), 6))
+    return onset_scene(ra_factor, end_time=MODE_END, amplitude=amplitude).replace(
+        output_times=times
+    )
+
+
+def mode_amplitudes(ds) -> np.ndarray:
+    """The (1, 1) mode's temperature amplitude at each snapshot of a grid or particle run."""
+    if "kind" in ds:
+        from mps.io import KIND_FLUID
+
+        fluid = ds["kind"].values == KIND_FLUID
+        xs, ys = ds["x"].values[:, fluid], ds["y"].values[:, fluid]
+        ts = ds["T"].values[:, fluid]
+    else:
+        X, Y = np.meshgrid(ds["x"].values, ds["y"].values)
+        xs = np.broadcast_to(X, ds["T"].shape)
+        ys = np.broadcast_to(Y, ds["T"].shape)
+        ts = ds["T"].values
+    phi = np.cos(np.pi * xs) * np.sin(np.pi * ys)
+    axes = tuple(range(1, phi.ndim))
+    return np.sum((ts - (1.0 - ys)) * phi, axis=axes) / np.sum(phi * phi, axis=axes)
+
+
+def mode_growth_rate(ds) -> float:
+    """sigma from a straight-line fit of log |a(t)| over t >= MODE_FIT_FROM."""
+    t = ds["time"].values
+    keep = t >= MODE_FIT_FROM
+    return float(np.polyfit(t[keep], np.log(np.abs(mode_amplitudes(ds)[keep])), 1)[0])
+
+
+@pytest.mark.parametrize("ra_factor", [BELOW, ABOVE])
+def test_projection_mode_rate_in_the_linear_regime_is_linear_theory(ra_factor: float):
+    """Measured 2026-12-18 (amplitude 1e-6, fit 0.05 <= t <= 0.2): -0.49 % / -0.83 % at
+    32 x 32 against theory at 0.8 / 1.25 Ra_c, -1.24 % / -2.23 % at 16 x 16 (converging).
+    Bound: 1.5 x the 32 x 32 errors."""
+    from reference.projection import run_projection
+
+    sigma = mode_growth_rate(run_projection(linear_onset_scene(ra_factor), 32, progress=False))
+    theory = linear_growth_rate(ra_factor)
+    bound = {BELOW: 1.5 * 0.0049, ABOVE: 1.5 * 0.0083}[ra_factor]
+    assert abs(sigma - theory) / abs(theory) < bound, (sigma, theory)
+
+
+def test_amplitude_0p1_is_outside_the_linear_regime():
+    """The mode at amplitude 0.1 (MPS_AMPLITUDE, the KE tests above) grows 23.6 % slower than
+    linear theory at 1.25 Ra_c in the converged solution (projection 32 x 32; 24.6 % at
+    16 x 16; measured 2026-12-18): part of the -36 % those tests read for MPS is the
+    amplitude's, not the method's. Bound: more than 15 % slow."""
+    from reference.projection import run_projection
+
+    scene = linear_onset_scene(ABOVE, amplitude=MPS_AMPLITUDE)
+    sigma = mode_growth_rate(run_projection(scene, 32, progress=False))
+    assert sigma < 0.85 * linear_growth_rate(ABOVE), sigma
+
+
+def _mps_mode_rate(ra_factor: float, **changes) -> float:
+    from mps.options import MPSOptions
+    from mps.presets import preset_options
+    from mps.run import run_mps
+
+    options = MPSOptions.from_dict(
+        {**preset_options("best"), "particles": MPS_PARTICLES, **changes}
+    )
+    return mode_growth_rate(run_mps(linear_onset_scene(ra_factor), options, progress=False))
+
+
+BEST_LINEAR_FAILS = pytest.mark.xfail(
+    strict=True,
+    reason="measured 2026-12-18, best preset from the lattice, amplitude 1e-6: sigma +5.15 "
+    "at 0.8 Ra_c (theory -3.53: the mode grows below onset) and +12.4 at 1.25 Ra_c (theory "
+    "+4.21) at N = 900; +8.53 / +15.9 at N = 3,600, so it worsens with N. The standard "
+    "Laplacian is not exact for a linear field on displaced particles: on a lattice displaced "
+    "by the mode's own flow it gives 1 - y a source of +3.6 e on the mode (e the displacement; "
+    "interior particles, the same at l0 = 1/30, 1/60, 1/120), against the mode's own diffusion "
+    "-2 pi^2 e = -19.7 e. Strict, so the test reports when the best preset gets it right.",
+)
+
+
+@pytest.mark.parametrize("ra_factor", [BELOW, ABOVE])
+@BEST_LINEAR_FAILS
+def test_mps_best_preset_linear_onset_rate(ra_factor: float):
+    """Issue 18 must 8's target: within 5 % of linear theory at N <= 3,600."""
+    sigma = _mps_mode_rate(ra_factor)
+    theory = linear_growth_rate(ra_factor)
+    assert abs(sigma - theory) / abs(theory) < 0.05, (sigma, theory)
+
+
+LSMPS_ABOVE_FAILS = pytest.mark.xfail(
+    strict=True,
+    reason="measured 2026-12-18, best preset with laplacian = lsmps, amplitude 1e-6: sigma "
+    "+5.14 at 1.25 Ra_c against theory +4.21 (+22 %) at N = 900, +11.6 % at 3,600 and "
+    "+10.3 % at 14,400 (not converging to theory); at N = 900 it is +33 % / +17 % at "
+    "Courant 0.4 / 0.025, so part of it is the time step.",
+)
+
+
+@pytest.mark.parametrize("ra_factor", [BELOW, pytest.param(ABOVE, marks=LSMPS_ABOVE_FAILS)])
+def test_mps_lsmps_laplacian_linear_onset_rate(ra_factor: float):
+    """The best preset with the LSMPS Laplacian, which is exact for linear fields: measured
+    2026-12-18 at 0.8 Ra_c, +1.3 % at N = 900 and -0.5 % at 3,600 against theory. Bound:
+    issue 18 must 8's 5 %."""
+    sigma = _mps_mode_rate(ra_factor, laplacian="lsmps")
+    theory = linear_growth_rate(ra_factor)
+    assert abs(sigma - theory) / abs(theory) < 0.05, (sigma, theory)
