@@ -106,11 +106,14 @@ def test_mps_onset(ra_factor: float):
 # The tests above fit the kinetic energy of an amplitude-0.1 mode. That amplitude is not
 # small: the converged solution itself grows 24 % slower than linear theory at 1.25 Ra_c
 # (projection 32 x 32, measured below), so a 5 % test against theory must be made in the
-# linear regime. There MPS has no noise to rise above (at rest on the lattice its kinetic
-# energy stays ~1e-17 with the best preset), so the mode is seeded at 1e-6 and its own
-# temperature amplitude is fitted, a(t) = <(T - (1 - y)) phi> / <phi^2> with
-# phi = cos(pi x) sin(pi y): on particles the projection also filters whatever else moves.
-LINEAR_AMPLITUDE = 1e-6
+# linear regime. There the mode's own temperature amplitude is fitted,
+# a(t) = <(T - (1 - y)) phi> / <phi^2> with phi = cos(pi x) sin(pi y), which on particles
+# also filters whatever else moves. The amplitude is 1e-3: the projection solver reads the
+# same rates to 4 digits at 1e-3 and 1e-6, but MPS at 1e-6 is below what its implicit solves
+# resolve at the best preset's relative tolerances (1e-7 of |T| ~ 0.5, against a per-step
+# diffusion change of the mode of ~1e-8): its local rates wander by 20 % there and move by
+# 10 % when the tolerances go to 1e-12, while at 1e-3 they are steady (measured 2026-12-18).
+LINEAR_AMPLITUDE = 1e-3
 MODE_FIT_FROM = 0.05
 MODE_END = 0.2
 
@@ -150,14 +153,14 @@ def mode_growth_rate(ds) -> float:
 
 @pytest.mark.parametrize("ra_factor", [BELOW, ABOVE])
 def test_projection_mode_rate_in_the_linear_regime_is_linear_theory(ra_factor: float):
-    """Measured 2026-12-18 (amplitude 1e-6, fit 0.05 <= t <= 0.2): -0.49 % / -0.83 % at
-    32 x 32 against theory at 0.8 / 1.25 Ra_c, -1.24 % / -2.23 % at 16 x 16 (converging).
-    Bound: 1.5 x the 32 x 32 errors."""
+    """Measured 2026-12-18 (amplitude 1e-3, fit 0.05 <= t <= 0.2): -0.50 % / -0.83 % at
+    32 x 32 against theory at 0.8 / 1.25 Ra_c, -1.24 % / -2.24 % at 16 x 16 (converging);
+    the same to 4 digits at amplitude 1e-6. Bound: 1.5 x the 32 x 32 errors."""
     from reference.projection import run_projection
 
     sigma = mode_growth_rate(run_projection(linear_onset_scene(ra_factor), 32, progress=False))
     theory = linear_growth_rate(ra_factor)
-    bound = {BELOW: 1.5 * 0.0049, ABOVE: 1.5 * 0.0083}[ra_factor]
+    bound = {BELOW: 1.5 * 0.0050, ABOVE: 1.5 * 0.0083}[ra_factor]
     assert abs(sigma - theory) / abs(theory) < bound, (sigma, theory)
 
 
@@ -173,26 +176,27 @@ def test_amplitude_0p1_is_outside_the_linear_regime():
     assert sigma < 0.85 * linear_growth_rate(ABOVE), sigma
 
 
-def _mps_mode_rate(ra_factor: float, **changes) -> float:
+def _mps_mode_rate(ra_factor: float, particles: int = MPS_PARTICLES, **changes) -> float:
     from mps.options import MPSOptions
     from mps.presets import preset_options
     from mps.run import run_mps
 
-    options = MPSOptions.from_dict(
-        {**preset_options("best"), "particles": MPS_PARTICLES, **changes}
-    )
+    options = MPSOptions.from_dict({**preset_options("best"), "particles": particles, **changes})
     return mode_growth_rate(run_mps(linear_onset_scene(ra_factor), options, progress=False))
 
 
 BEST_LINEAR_FAILS = pytest.mark.xfail(
     strict=True,
-    reason="measured 2026-12-18, best preset from the lattice, amplitude 1e-6: sigma +5.15 "
-    "at 0.8 Ra_c (theory -3.53: the mode grows below onset) and +12.4 at 1.25 Ra_c (theory "
-    "+4.21) at N = 900; +8.53 / +15.9 at N = 3,600, so it worsens with N. The standard "
-    "Laplacian is not exact for a linear field on displaced particles: on a lattice displaced "
-    "by the mode's own flow it gives 1 - y a source of +3.6 e on the mode (e the displacement; "
-    "interior particles, the same at l0 = 1/30, 1/60, 1/120), against the mode's own diffusion "
-    "-2 pi^2 e = -19.7 e. Strict, so the test reports when the best preset gets it right.",
+    reason="measured 2026-12-18, best preset from the lattice, amplitude 1e-3: sigma +4.85 "
+    "at 0.8 Ra_c (theory -3.53: the mode grows below onset) and +11.5 at 1.25 Ra_c (theory "
+    "+4.21) at N = 900; +7.82 / +11.3 at N = 3,600 and +7.81 / +8.80 at 14,400: it does not "
+    "converge. The same at amplitude 1e-6 (Fickian shifting, whose displacement is second "
+    "order in the amplitude, is what hides it at 0.1). Cause: the standard Laplacian is not "
+    "exact for a linear field on displaced particles. On a lattice displaced by the mode's "
+    "own flow by e it gives 1 - y a source of +3.6 e on the mode (interior particles; the "
+    "same at l0 = 1/30, 1/60, 1/120), against the mode's own diffusion -2 pi^2 e = -19.7 e; "
+    "with the LSMPS Laplacian, exact for linear fields, the sign is right (test below). "
+    "Strict, so the test reports when the best preset gets it right.",
 )
 
 
@@ -205,20 +209,20 @@ def test_mps_best_preset_linear_onset_rate(ra_factor: float):
     assert abs(sigma - theory) / abs(theory) < 0.05, (sigma, theory)
 
 
+LSMPS_PARTICLES = 3600  # 60 x 60; ~15 s per run on 2 shared cores (measured 2026-12-18)
 LSMPS_ABOVE_FAILS = pytest.mark.xfail(
     strict=True,
-    reason="measured 2026-12-18, best preset with laplacian = lsmps, amplitude 1e-6: sigma "
-    "+5.14 at 1.25 Ra_c against theory +4.21 (+22 %) at N = 900, +11.6 % at 3,600 and "
-    "+10.3 % at 14,400 (not converging to theory); at N = 900 it is +33 % / +17 % at "
-    "Courant 0.4 / 0.025, so part of it is the time step.",
+    reason="measured 2026-12-18, best preset with laplacian = lsmps, amplitude 1e-3: sigma "
+    "at 1.25 Ra_c +13.0 % / +5.5 % / +4.2 % above theory at N = 900 / 3,600 / 14,400 "
+    "(at 0.8 Ra_c +12.9 % / +2.7 % / -2.9 %): just outside 5 % at 3,600.",
 )
 
 
 @pytest.mark.parametrize("ra_factor", [BELOW, pytest.param(ABOVE, marks=LSMPS_ABOVE_FAILS)])
 def test_mps_lsmps_laplacian_linear_onset_rate(ra_factor: float):
-    """The best preset with the LSMPS Laplacian, which is exact for linear fields: measured
-    2026-12-18 at 0.8 Ra_c, +1.3 % at N = 900 and -0.5 % at 3,600 against theory. Bound:
-    issue 18 must 8's 5 %."""
-    sigma = _mps_mode_rate(ra_factor, laplacian="lsmps")
+    """The best preset with the LSMPS Laplacian, which is exact for linear fields, in the
+    linear regime at N = 3,600 (measured above, in the xfail's reason). Bound: issue 18
+    must 8's 5 %."""
+    sigma = _mps_mode_rate(ra_factor, particles=LSMPS_PARTICLES, laplacian="lsmps")
     theory = linear_growth_rate(ra_factor)
     assert abs(sigma - theory) / abs(theory) < 0.05, (sigma, theory)
