@@ -67,3 +67,59 @@ def test_jittered_errors_are_reported_and_bounded():
     print(f"jitter 0.1, N = 1600: Laplacian error {lap_err:.3g}, gradient error {grad_err:.3g}")
     assert lap_err < 1.5 * 3.33
     assert grad_err < 1.5 * 0.68
+
+
+# The conductive state T = 1 - y on particles displaced by the flow of the free-slip onset
+# mode (tests/verification/test_onset.py): the exact Laplacian is 0 wherever they are.
+# Projected on the mode phi = cos(pi x) sin(pi y), per unit displacement e, a nonzero value
+# is a heat source on the mode that competes with its own diffusion, -2 pi^2 = -19.7
+# (the mode's temperature is e phi for a displacement e).
+MODE_DIFFUSION = 2.0 * np.pi**2
+
+
+def _conductive_source_on_the_onset_mode(n: int, **options) -> float:
+    from mps.kernels import consistent as cons
+    from tests.verification.test_onset import linear_onset_scene
+
+    stepper = prepare(linear_onset_scene(0.8), MPSOptions(particles=n, **options))
+    s = stepper.system
+    c = s.constants
+    nf = s.n_fluid
+    state = stepper.initial_state()
+    e = 1e-3 * s.l0
+    x0, y0 = state.x[:nf].copy(), state.y[:nf].copy()
+    state.x[:nf] = x0 - e * np.sin(np.pi * x0) * np.cos(np.pi * y0)
+    state.y[:nf] = y0 + e * np.cos(np.pi * x0) * np.sin(np.pi * y0)
+    hood = stepper.find_neighbours(state)
+    fluid_t = 1.0 - state.y[:nf]
+    t_all = np.concatenate([fluid_t, stepper.ghost_temperature(hood, fluid_t)])
+    if options.get("laplacian") == "lsmps":
+        lap = cons.pair_operator(t_all, hood.lsmps_laplacian, hood.offsets, hood.indices, nf)
+    else:
+        args = (hood.offsets, hood.indices, hood.distances)
+        lap = ops.laplacian(t_all, *args, c.re_laplacian, c.laplacian_coef, nf)
+    phi = np.cos(np.pi * x0) * np.sin(np.pi * y0)
+    return float(np.sum(lap * phi) / np.sum(phi * phi) / e)
+
+
+def test_lsmps_laplacian_of_the_conductive_state_is_zero_on_displaced_particles():
+    """LSMPS is exact for linear fields: measured -1.3e-11 (N = 900), -6.7e-11 (3,600) on
+    2026-12-18, round-off of a 1/l0^2 coefficient times e = 1e-3 l0."""
+    for n in (900, 3600):
+        assert abs(_conductive_source_on_the_onset_mode(n, laplacian="lsmps")) < 1e-8
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured 2026-12-18 with the standard Laplacian: +5.96 / +10.3 / +18.8 at "
+    "N = 900 / 3,600 / 14,400 (30 %, 52 %, 95 % of the mode's own diffusion 19.7, growing "
+    "about like l0^-0.8), of which +4.96 / +8.79 / +17.0 from the fluid particles within r_e "
+    "of a wall: the source that makes the best preset's onset mode grow below Ra_c "
+    "(test_onset.py). Strict, so it reports when the Laplacian is made consistent.",
+)
+def test_standard_laplacian_source_on_the_onset_mode_is_small():
+    """Target: below 10 % of the mode's own diffusion at N = 900 and 3,600."""
+    for n in (900, 3600):
+        source = _conductive_source_on_the_onset_mode(n)
+        print(f"N = {n}: source on the mode {source:+.3f} per unit displacement")
+        assert abs(source) < 0.1 * MODE_DIFFUSION

@@ -192,10 +192,11 @@ BEST_LINEAR_FAILS = pytest.mark.xfail(
     "+4.21) at N = 900; +7.82 / +11.3 at N = 3,600 and +7.81 / +8.80 at 14,400: it does not "
     "converge. The same at amplitude 1e-6 (Fickian shifting, whose displacement is second "
     "order in the amplitude, is what hides it at 0.1). Cause: the standard Laplacian is not "
-    "exact for a linear field on displaced particles. On a lattice displaced by the mode's "
-    "own flow by e it gives 1 - y a source of +3.6 e on the mode (interior particles; the "
-    "same at l0 = 1/30, 1/60, 1/120), against the mode's own diffusion -2 pi^2 e = -19.7 e; "
-    "with the LSMPS Laplacian, exact for linear fields, the sign is right (test below). "
+    "exact for a linear field on displaced particles. On the lattice displaced by e times "
+    "the mode's own flow it gives the conductive state a source of +5.96 e / +10.3 e on the "
+    "mode at N = 900 / 3,600, most of it from the wall layer, against the mode's own "
+    "diffusion -19.7 e (test_mps_operators.py); the LSMPS Laplacian gives 0 there and the "
+    "sign right here (test below). "
     "Strict, so the test reports when the best preset gets it right.",
 )
 
