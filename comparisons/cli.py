@@ -100,6 +100,7 @@ COMMAND_INPUT_ERRORS = {
     "comparisons.store": ("RunSpecError",),
     "comparisons.executor": ("ExecutorError",),
     "comparisons.relaxation": ("SplitRouteError",),
+    "comparisons.report_diff": ("ReportDiffError",),
 }
 
 
@@ -316,6 +317,19 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_report_diff(args: argparse.Namespace) -> int:
+    from comparisons.report_diff import report_differences
+
+    differences = report_differences(Path(args.a), Path(args.b), rtol=args.rtol)
+    for d in differences:
+        print(d)
+    print(
+        f"{len(differences)} difference(s) between the tables of {args.a} and {args.b} "
+        f"(wall and CPU time columns left out; rtol {args.rtol:g})"
+    )
+    return 1 if differences else 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     out_dir = Path(args.out)
     written = []
@@ -506,6 +520,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--full", action="store_true", help="the full study sets")
     p.add_argument("--scheduler", help="dask.distributed scheduler address")
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser(
+        "report-diff",
+        help="compare two report folders table by table (exit 1 if they differ); for "
+        "example a fresh clone's `make compare` against the committed reports/",
+    )
+    p.add_argument("a", help="a report folder (e.g. reports)")
+    p.add_argument("b", help="the other report folder")
+    p.add_argument(
+        "--rtol", type=float, default=0.0, help="relative tolerance of numbers [0: the same]"
+    )
+    p.set_defaults(func=cmd_report_diff)
 
     p = sub.add_parser("bench", help="benchmarks into reports/bench/")
     p.add_argument("--quick", action="store_true")
