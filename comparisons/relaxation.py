@@ -39,7 +39,7 @@ from mps.io import KIND_FLUID, particle_dataset, read_run, scene_of, write_run
 from mps.options import MPSOptions, OptionsError
 from mps.particles import build_system
 from mps.relaxed import cache_dir, making_command, regular_samples, relaxed_path
-from mps.run import SOLVER, prepare, run_mps, simulate
+from mps.run import SOLVER, SimulationBlowup, prepare, run_mps, simulate
 from mps.scene import Scene, load_scene
 
 # Time to steady state of benard (Ra 1e4, Pr 7) from T = 0, measured 2026-12-14. FiPy and
@@ -107,6 +107,18 @@ SPLIT_WALL_MARGIN = 0.5
 SPLIT_MIN_SEPARATION = 0.7
 SPLIT_SEPARATION_SWEEPS = 200
 SPLIT_DIAGNOSTICS_INTERVAL = 2.0e-4
+# The soft start of a split whose relaxing run stops (the only one so far: 40,000 -> 160,000,
+# measured 2026-12-18). The split's density deviations kick the carried flow in the first
+# step whatever N is (max speed 66 -> 226 at 40,000, 66 -> 338 at 160,000); at 40,000 the
+# seed's method absorbs it (643, then falling), at 160,000 the next steps go 6,188 and
+# 8.8e6 and a particle leaves the box at step 3. At Courant 0.05 with the fixed-stiffness
+# density source (the best preset's; its pressure per unit deviation is that of the
+# Courant-0.2 step) the kick peaks at 261 at step 6 and falls (204 at step 11). So such a
+# split first takes SPLIT_SOFT_START_STEPS steps that way and then relaxes as any other;
+# a split that relaxes without it is built as before, so every stored file stays what its
+# command makes.
+SPLIT_SOFT_START_STEPS = 100
+SPLIT_SOFT_START_OPTIONS = {"courant": 0.05, "ppe_relaxation_scaling": "fixed-stiffness"}
 # The stored settling figures are means over this last part of the relaxing run.
 SPLIT_SETTLED_WINDOW = 0.002
 SPLIT_SERIES = STEADY_SERIES + ("density_deviation_rms", "density_deviation_max")
@@ -397,6 +409,24 @@ def write_split_start(box: Scene, n: int, coarse: xr.Dataset, path: Path, seed: 
     return write_run(ds, path)
 
 
+def _relax_from(
+    start: Path, n: int, relax_time: float, carry_flow: bool, progress: bool, **changes
+) -> xr.Dataset:
+    """The split's relaxing run: benard for `relax_time` from the particles of run file
+    `start` (with its u, v, T if `carry_flow`), seed's options plus `changes`."""
+    box = scene_of(read_run(start))
+    scene = _benard(box.Lx, box.Ly, relax_time, min(SPLIT_DIAGNOSTICS_INTERVAL, relax_time / 10))
+    options = MPSOptions.from_dict({"particles": n, "arrangement": str(start), **changes})
+    stepper = prepare(scene, options)
+    initial = stepper.initial_state()
+    if carry_flow:
+        carried = read_run(start).isel(time=-1)
+        nf = stepper.system.n_fluid
+        for name in ("u", "v", "T"):
+            setattr(initial, name, np.ascontiguousarray(carried[name].values[:nf]))
+    return simulate(stepper, progress=progress, initial=initial)
+
+
 def make_split_arrangement(
     box: Scene,
     n: int,
@@ -430,19 +460,30 @@ def make_split_arrangement(
     path = out or relaxed_path(box.Lx, box.Ly, n)
     if path.exists() and not force:
         return path
-    scene = _benard(box.Lx, box.Ly, relax_time, min(SPLIT_DIAGNOSTICS_INTERVAL, relax_time / 10))
     coarse_ds = read_run(coarse)
+    soft_start, soft_time = "", 0.0
     with tempfile.TemporaryDirectory(prefix="split-start-") as tmp:
         start = write_split_start(box, n, coarse_ds, Path(tmp) / "start.nc", seed)
-        options = MPSOptions.from_dict({"particles": n, "arrangement": str(start)})
-        stepper = prepare(scene, options)
-        initial = stepper.initial_state()
-        if carry_flow:
-            carried = read_run(start).isel(time=0)
-            nf = stepper.system.n_fluid
-            for name in ("u", "v", "T"):
-                setattr(initial, name, np.ascontiguousarray(carried[name].values[:nf]))
-        ds = simulate(stepper, progress=progress, initial=initial)
+        try:
+            ds = _relax_from(start, n, relax_time, carry_flow, progress)
+        except SimulationBlowup as stop:
+            soft = _relax_from(
+                start,
+                n,
+                relax_time,
+                carry_flow,
+                progress,
+                **SPLIT_SOFT_START_OPTIONS,
+                max_steps=SPLIT_SOFT_START_STEPS,
+            )
+            soft_time = float(soft["time"].values[-1])
+            soft_start = (
+                f"the relaxing run stopped ({stop}); relaxed again after a soft start: "
+                f"{SPLIT_SOFT_START_STEPS} steps with {json.dumps(SPLIT_SOFT_START_OPTIONS)} "
+                f"to t = {soft_time:.3g}, then the rest of the relax time as any split"
+            )
+            softened = write_run(soft.isel(time=[-1]), Path(tmp) / "soft_start.nc")
+            ds = _relax_from(softened, n, relax_time - soft_time, True, progress)
     # The run's options name its start, a temporary file: record what it was instead.
     recorded = json.loads(ds.attrs["options"])
     recorded["arrangement"] = f"split of {coarse.name}"
@@ -465,6 +506,8 @@ def make_split_arrangement(
         relaxed_split_wall_margin=SPLIT_WALL_MARGIN,
         relaxed_split_min_separation=SPLIT_MIN_SEPARATION,
         relaxed_split_carry_flow=int(carry_flow),
+        relaxed_split_soft_start=soft_start or "none",
+        relaxed_split_soft_start_time=soft_time,
         relaxed_settling=json.dumps(settling_figures(ds)),
         relaxed_command=_command(box, n, ROUTE_SPLIT, given),
     )

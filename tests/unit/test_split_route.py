@@ -115,6 +115,58 @@ def test_split_and_relax_end_to_end(coarse64, tmp_path, monkeypatch):
     np.testing.assert_array_equal(arrangement.x, x)
 
 
+def test_a_split_whose_relaxing_run_stops_is_relaxed_again_after_a_soft_start(
+    coarse64, tmp_path, monkeypatch
+):
+    """The relaxing run's first attempt stops (as 40,000 -> 160,000 does at step 3): the
+    split takes SPLIT_SOFT_START_STEPS steps at the soft-start options, then the rest of the
+    relax time, and the file says so; an attempt that does not stop is the plain one."""
+    from mps.run import SimulationBlowup
+
+    monkeypatch.setenv("MPSBENCH_CACHE", str(tmp_path))
+    monkeypatch.setattr(relaxation, "SPLIT_SOFT_START_STEPS", 5)
+    calls = []
+    real = relaxation.simulate
+
+    def first_stops(stepper, **kwargs):
+        calls.append(
+            (
+                stepper.options.courant,
+                stepper.options.ppe_relaxation_scaling,
+                stepper.options.max_steps,
+            )
+        )
+        if len(calls) == 1:
+            raise SimulationBlowup("particle 7 left the box", reason="left_box", step=3)
+        return real(stepper, **kwargs)
+
+    monkeypatch.setattr(relaxation, "simulate", first_stops)
+    box = relaxation.benard_box(1.0, 1.0)
+    path = relaxation.make_split_arrangement(
+        box, 256, coarse=coarse64, progress=False, relax_time=0.002
+    )
+    assert calls == [(0.2, "per-step", None), (0.05, "fixed-stiffness", 5), (0.2, "per-step", None)]
+    ds = read_run(path)
+    note = ds.attrs["relaxed_split_soft_start"]
+    assert "particle 7 left the box" in note and "5 steps" in note and "fixed-stiffness" in note
+    soft_time = float(ds.attrs["relaxed_split_soft_start_time"])
+    assert 0.0 < soft_time < 0.002
+    assert float(ds["time"].values[-1]) == pytest.approx(0.002 - soft_time)
+    x, y = ds["x"].values[-1], ds["y"].values[-1]
+    assert x.size == 256 and np.all((x > 0) & (x < 1) & (y > 0) & (y < 1))
+
+
+def test_a_split_that_relaxes_records_no_soft_start(coarse64, tmp_path, monkeypatch):
+    monkeypatch.setenv("MPSBENCH_CACHE", str(tmp_path))
+    box = relaxation.benard_box(1.0, 1.0)
+    path = relaxation.make_split_arrangement(
+        box, 256, coarse=coarse64, progress=False, relax_time=0.002
+    )
+    ds = read_run(path)
+    assert ds.attrs["relaxed_split_soft_start"] == "none"
+    assert ds.attrs["relaxed_split_soft_start_time"] == 0.0
+
+
 @pytest.mark.parametrize("n", ["2501", "2000", "8"])
 def test_a_count_the_split_cannot_make_is_refused_by_name(n, capsys):
     argv = ["arrangement", "relaxed", "--particles", n, "--route", "split", "--quiet"]
