@@ -120,6 +120,11 @@ def _canonical_toml(scene: Scene | str) -> str:
     return (scene if isinstance(scene, Scene) else loads_scene(scene)).to_toml()
 
 
+# What a run's key holds for an arrangement given as a file path: the file's content is keyed
+# by its SHA-256 beside it (canonical_options).
+FILE_ARRANGEMENT = "file"
+
+
 def canonical_options(solver: str, options: Mapping[str, Any], scene: Scene) -> str:
     """The options as they decide the run of `scene`, as canonical JSON.
 
@@ -145,6 +150,11 @@ def canonical_options(solver: str, options: Mapping[str, Any], scene: Scene) -> 
         starts_from_file = False  # no such arrangement in this box: the run says so itself
     if starts_from_file:
         full["arrangement_sha256"] = arrangement_sha256(scene, resolved)
+        if resolved.arrangement_is_file:
+            # A given file is its content, not where a checkout keeps it: with its path in
+            # the key, a clone elsewhere remade the arrangement study's route-check runs
+            # (mps/data/route_check/, found 2026-12-18), the same runs under other keys.
+            full["arrangement"] = FILE_ARRANGEMENT
     return options_json(full)
 
 

@@ -195,6 +195,27 @@ def test_a_relaxed_arrangement_is_in_the_keys_of_the_runs_that_start_from_it(tmp
     assert missing[1] == made[1] == remade[1]
 
 
+def test_a_given_arrangement_file_is_keyed_by_its_content_not_its_path(tmp_path):
+    from mps.relaxed import PACKAGE_DATA
+    from mps.scene import load_scene
+
+    shipped = PACKAGE_DATA / "relaxed_1x1_N625.nc"
+    here, there = tmp_path / "a" / "x.nc", tmp_path / "b" / "y.nc"
+    for path in (here, there):
+        path.parent.mkdir()
+        path.write_bytes(shipped.read_bytes())
+    scene = load_scene("hot_blob")
+
+    def key(path):
+        return store.run_key(
+            store.RunSpec("mps", scene, {"particles": 625, "arrangement": str(path)})
+        )
+
+    assert key(here) == key(there)
+    there.write_bytes(shipped.read_bytes() + b"\0")
+    assert key(here) != key(there)
+
+
 def test_a_preset_and_its_values_are_one_run():
     from mps.presets import PRESETS
 
