@@ -410,11 +410,16 @@ def write_split_start(box: Scene, n: int, coarse: xr.Dataset, path: Path, seed: 
 
 
 def _relax_from(
-    start: Path, n: int, relax_time: float, carry_flow: bool, progress: bool, **changes
+    box: Scene,
+    start: Path,
+    n: int,
+    relax_time: float,
+    carry_flow: bool,
+    progress: bool,
+    **changes,
 ) -> xr.Dataset:
-    """The split's relaxing run: benard for `relax_time` from the particles of run file
-    `start` (with its u, v, T if `carry_flow`), seed's options plus `changes`."""
-    box = scene_of(read_run(start))
+    """The split's relaxing run: benard in `box` for `relax_time` from the particles of run
+    file `start` (with its u, v, T if `carry_flow`), seed's options plus `changes`."""
     scene = _benard(box.Lx, box.Ly, relax_time, min(SPLIT_DIAGNOSTICS_INTERVAL, relax_time / 10))
     options = MPSOptions.from_dict({"particles": n, "arrangement": str(start), **changes})
     stepper = prepare(scene, options)
@@ -465,9 +470,10 @@ def make_split_arrangement(
     with tempfile.TemporaryDirectory(prefix="split-start-") as tmp:
         start = write_split_start(box, n, coarse_ds, Path(tmp) / "start.nc", seed)
         try:
-            ds = _relax_from(start, n, relax_time, carry_flow, progress)
+            ds = _relax_from(box, start, n, relax_time, carry_flow, progress)
         except SimulationBlowup as stop:
             soft = _relax_from(
+                box,
                 start,
                 n,
                 relax_time,
@@ -483,7 +489,7 @@ def make_split_arrangement(
                 f"to t = {soft_time:.3g}, then the rest of the relax time as any split"
             )
             softened = write_run(soft.isel(time=[-1]), Path(tmp) / "soft_start.nc")
-            ds = _relax_from(softened, n, relax_time - soft_time, True, progress)
+            ds = _relax_from(box, softened, n, relax_time - soft_time, True, progress)
     # The run's options name its start, a temporary file: record what it was instead.
     recorded = json.loads(ds.attrs["options"])
     recorded["arrangement"] = f"split of {coarse.name}"

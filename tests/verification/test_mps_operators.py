@@ -78,12 +78,13 @@ MODE_DIFFUSION = 2.0 * np.pi**2
 
 
 def _conductive_source_on_the_onset_mode(n: int, **options) -> float:
-    from mps.kernels import consistent as cons
+    """The Laplacian the heat diffusion applies (an explicit step of dt = 1 less the field,
+    with the step's own ghost temperatures), projected on the mode per unit displacement."""
     from tests.verification.test_onset import linear_onset_scene
 
     stepper = prepare(linear_onset_scene(0.8), MPSOptions(particles=n, **options))
     s = stepper.system
-    c = s.constants
+    g = s.ghosts
     nf = s.n_fluid
     state = stepper.initial_state()
     e = 1e-3 * s.l0
@@ -92,12 +93,10 @@ def _conductive_source_on_the_onset_mode(n: int, **options) -> float:
     state.y[:nf] = y0 + e * np.cos(np.pi * x0) * np.sin(np.pi * y0)
     hood = stepper.find_neighbours(state)
     fluid_t = 1.0 - state.y[:nf]
-    t_all = np.concatenate([fluid_t, stepper.ghost_temperature(hood, fluid_t)])
-    if options.get("laplacian") == "lsmps":
-        lap = cons.pair_operator(t_all, hood.lsmps_laplacian, hood.offsets, hood.indices, nf)
-    else:
-        args = (hood.offsets, hood.indices, hood.distances)
-        lap = ops.laplacian(t_all, *args, c.re_laplacian, c.laplacian_coef, nf)
+    stepped = stepper.diffuse(
+        hood, fluid_t, g.sign_T, g.offset_T, 1.0, 1.0, "explicit", None, "diffusion_solve"
+    )
+    lap = stepped - fluid_t
     phi = np.cos(np.pi * x0) * np.sin(np.pi * y0)
     return float(np.sum(lap * phi) / np.sum(phi * phi) / e)
 

@@ -145,10 +145,9 @@ def mode_amplitudes(ds) -> np.ndarray:
 
 
 def mode_growth_rate(ds) -> float:
-    """sigma from a straight-line fit of log |a(t)| over t >= MODE_FIT_FROM."""
-    t = ds["time"].values
-    keep = t >= MODE_FIT_FROM
-    return float(np.polyfit(t[keep], np.log(np.abs(mode_amplitudes(ds)[keep])), 1)[0])
+    """sigma from a straight-line fit of log |a(t)| over t >= MODE_FIT_FROM (a^2 grows as the
+    kinetic energy does, so measured_growth_rate fits it)."""
+    return measured_growth_rate(ds["time"].values, mode_amplitudes(ds) ** 2, MODE_FIT_FROM)
 
 
 @pytest.mark.parametrize("ra_factor", [BELOW, ABOVE])
