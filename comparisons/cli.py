@@ -101,6 +101,7 @@ COMMAND_INPUT_ERRORS = {
     "comparisons.executor": ("ExecutorError",),
     "comparisons.relaxation": ("SplitRouteError",),
     "comparisons.report_diff": ("ReportDiffError",),
+    "comparisons.studies.common": ("StudyError",),
 }
 
 
@@ -312,7 +313,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
         from comparisons.report import make_report
     except ImportError:
         raise InputError("compare: the report is not available in this build yet") from None
-    path = make_report(quick=args.quick, full=args.full, scheduler=args.scheduler)
+    path = make_report(
+        quick=args.quick, full=args.full, scheduler=args.scheduler, from_store=args.from_store
+    )
     print(path)
     return 0
 
@@ -519,6 +522,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="reduced version, a few minutes")
     p.add_argument("--full", action="store_true", help="the full study sets")
     p.add_argument("--scheduler", help="dask.distributed scheduler address")
+    p.add_argument(
+        "--from-store",
+        action="store_true",
+        help="make no run: render from the runs the store holds (a missing one reads "
+        "'not made', and the index counts them)",
+    )
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser(

@@ -389,6 +389,7 @@ def run_specs(
     workers: int | None = None,
     progress: bool = True,
     retry_failed: bool = False,
+    make_missing: bool = True,
 ) -> list[Path]:
     """Run what is missing from `store`; returns, per spec in order, the file that holds it.
 
@@ -412,7 +413,9 @@ def run_specs(
     workers = _check_workers(workers)
     if scheduler is not None and not (isinstance(scheduler, str) and scheduler):
         raise ExecutorError(f"scheduler = {scheduler!r}: give an address or 'local'")
-    unmade = _make_missing_arrangements(specs, store, retry_failed, progress)
+    unmade = (
+        _make_missing_arrangements(specs, store, retry_failed, progress) if make_missing else {}
+    )
     keys = [store.key(spec) for spec in specs]
     done: dict[str, Path] = {}
     jobs: dict[str, Job] = {}
@@ -436,6 +439,8 @@ def run_specs(
                 wall_time=wall_time,
                 traceback=trace,
             )
+        elif not make_missing:
+            done[key] = store.record_not_made(spec, NOT_MADE_ERROR)
         else:
             jobs[key] = (key, spec, path, _solver_function(spec.solver))
     total = len(done) + len(jobs)
@@ -467,6 +472,12 @@ def run_specs(
                 done[key] = outcome
                 bar.update(1)
     return [done[key] for key in keys]
+
+
+NOT_MADE_ERROR = (
+    "not made: the run store holds no run for it and this report was rendered from the store "
+    "alone (`mpsbench compare --from-store`); `make compare` without it makes the run"
+)
 
 
 def is_failure(path: str | Path) -> bool:

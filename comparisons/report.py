@@ -260,6 +260,18 @@ def write_study_page(result: StudyResult, out_dir: Path) -> Path:
     return write_page(out_dir / f"{result.name}.md", f"{result.name} study", result.markdown)
 
 
+def not_made_banner(not_made: int, command: str) -> list[str]:
+    """The index's warning that a render from the store alone lacked runs (none if none)."""
+    if not not_made:
+        return []
+    return [
+        f"**Incomplete: rendered from the run store alone (`mpsbench compare --from-store`), "
+        f'which lacked {not_made} run(s).** Each reads "not made" where its row would be, '
+        f"and every figure and answer that needs it is short of it; `{command}` makes them.",
+        "",
+    ]
+
+
 def report_command(quick: bool, full: bool) -> str:
     """The command that makes the report of this mode."""
     return "make compare" + (" QUICK=1" if quick else "") + (" FULL=1" if full else "")
@@ -283,19 +295,29 @@ def make_report(
     scheduler: str | None = None,
     out_dir: Path | None = None,
     progress: bool = True,
+    from_store: bool = False,
+    store: RunStore | None = None,
 ) -> Path:
+    """Run the studies of a mode (what the store lacks) and write its report; returns the
+    index's path. With `from_store` no run is made: the report is rendered from the runs
+    the store holds, and the index counts the runs it found missing (each reads "not made"
+    where its row would be)."""
     started = time.perf_counter()
     out_dir = report_dir(quick, full) if out_dir is None else out_dir
     out_dir.mkdir(parents=True, exist_ok=True)
     command = report_command(quick, full)
     # One run store for every study, so that a run two studies share is made once.
+    store = RunStore() if store is None else store
+    if from_store:
+        store.clear_not_made()
     settings = StudySettings(
         quick=quick,
         scheduler=scheduler,
         progress=progress,
         out_dir=out_dir,
-        store=RunStore(),
+        store=store,
         command=command,
+        from_store=from_store,
     )
     arrangement = run_arrangement_study(settings)
     sections: list[StudyResult] = [arrangement]
@@ -308,15 +330,25 @@ def make_report(
             continue
         sections.append(module.run_study(optional_settings))
     sections.append(interpolation_section(quick, out_dir))
-    return write_report(sections, out_dir, quick, full, time.perf_counter() - started)
+    not_made = len(store.not_made_records()) if from_store else 0
+    return write_report(
+        sections, out_dir, quick, full, time.perf_counter() - started, not_made=not_made
+    )
 
 
 def write_report(
-    sections: list[StudyResult], out_dir: Path, quick: bool, full: bool, elapsed: float
+    sections: list[StudyResult],
+    out_dir: Path,
+    quick: bool,
+    full: bool,
+    elapsed: float,
+    *,
+    not_made: int = 0,
 ) -> Path:
     """Every page of the report into out_dir: one per study (and the interpolation floor),
     the answers, and the index (README.md) with the verdict table, the list of pages and
-    provenance. Returns the index's path."""
+    provenance. Returns the index's path. `not_made` runs were missing from a render from
+    the store alone: the index says so first."""
     pages = [write_study_page(s, out_dir) for s in sections]
     by_name = {s.name: s for s in sections}
     arrangement = by_name.get("arrangement")
@@ -351,6 +383,7 @@ def write_report(
             + " Each row of the verdict below is built from one study's numbers and links the "
             "page that holds its tables and figures.",
             "",
+            *not_made_banner(not_made, command),
             "## Verdict",
             "",
             verdict_table(sections),

@@ -32,8 +32,11 @@ from mps.scene import Scene, loads_scene
 DEFAULT_ROOT = Path(__file__).resolve().parent.parent / "runs"
 FAILURE_SUFFIX = ".failed.json"
 # "exception": the solver raised (deterministic: not retried unless asked);
-# "worker-died": the worker process was lost (retried on the next call).
-FAILURE_KINDS = ("exception", "worker-died")
+# "worker-died": the worker process was lost (retried on the next call);
+# "not-made": a report rendered from the store alone found no run (`RunStore.record_not_made`;
+# kept apart from the store's records, so that it never stands for the run).
+FAILURE_KINDS = ("exception", "worker-died", "not-made")
+NOT_MADE_DIR = "not-made"
 
 
 class RunSpecError(ValueError):
@@ -259,6 +262,22 @@ class RunStore:
 
     def clear_failure(self, spec: RunSpec) -> None:
         self.failure_path_for(spec).unlink(missing_ok=True)
+
+    def record_not_made(self, spec: RunSpec, why: str) -> Path:
+        """Record that a render from the store alone found no run for `spec` (`why` says
+        how to make it); the record goes under ``<root>/not-made/``, never where the run's
+        own failure record would, so the run is still made by the next render that runs."""
+        path = self.root / NOT_MADE_DIR / self.path_for(spec).relative_to(self.root)
+        return write_failure_record(path, self.key(spec), spec, why, kind="not-made")
+
+    def not_made_records(self) -> list[Path]:
+        """The not-made records of renders from the store alone (see `record_not_made`)."""
+        return sorted((self.root / NOT_MADE_DIR).glob(f"*/*{FAILURE_SUFFIX}"))
+
+    def clear_not_made(self) -> None:
+        """Forget earlier renders' not-made records (a render from the store starts here)."""
+        for path in self.not_made_records():
+            path.unlink(missing_ok=True)
 
 
 def failure_path(path: str | Path) -> Path:

@@ -55,7 +55,7 @@ from comparisons.studies.common import (
     tables_line,
     write_csv,
 )
-from comparisons.studies.failures import failed_records_block
+from comparisons.studies.failures import failed_runs_block
 from comparisons.studies.measures import METHOD
 from mps.io import KIND_FLUID, read_run
 from mps.relaxed import relaxed_available
@@ -408,7 +408,7 @@ def _markdown(numbers: dict, labels: dict[str, str], metric_rows: list[dict], co
         "",
         *route_markdown(numbers["routes"]),
     ]
-    lines += failed_records_block(numbers["failed"])
+    lines += failed_runs_block(numbers["failed"])
     lines += [
         "",
         "![Fig. 1](fig1_arrangements.png)",

@@ -17,7 +17,7 @@ import csv
 import io
 import math
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -63,9 +63,11 @@ class StudySettings:
     """How a study is run, the same for every study (the command line, the report and the
     tests each build one): the quick or the full set, the dask scheduler's address (None: a
     local pool), whether to show progress, the folder its figures and tables go to, the
-    run store (None: a new one at the default root), and the command that regenerates it
+    run store (None: a new one at the default root), the command that regenerates it
     (None: the study's own command; the report names its `make compare` line, so that every
-    figure and table says what made it)."""
+    figure and table says what made it), and whether it is rendered from the store alone
+    (`from_store`: no run is made; a missing one reads "not made", see
+    comparisons.executor.run_specs)."""
 
     quick: bool = False
     scheduler: str | None = None
@@ -73,6 +75,7 @@ class StudySettings:
     out_dir: Path = Path("reports")
     store: RunStore | None = None
     command: str | None = None
+    from_store: bool = False
 
 
 @dataclass(frozen=True)
@@ -98,7 +101,13 @@ class StartedStudy:
 
     def _run_specs(self, specs: list[RunSpec]) -> list[Path]:
         s = self.settings
-        return run_specs(specs, store=self.store, scheduler=s.scheduler, progress=s.progress)
+        return run_specs(
+            specs,
+            store=self.store,
+            scheduler=s.scheduler,
+            progress=s.progress,
+            make_missing=not s.from_store,
+        )
 
     def converged_reference(self, levels: tuple[int, int, int]) -> Path:
         """The grid-converged hot_blob reference, made once per levels and per content of the
@@ -108,8 +117,21 @@ class StartedStudy:
             self.store.root / "converged" / f"hot_blob-{'-'.join(map(str, levels))}-"
             f"{code_hash(('reference.converged',))}.nc"
         )
+        return self.kept(
+            path,
+            lambda: make_converged_reference(path, levels=levels, progress=self.settings.progress),
+        )
+
+    def kept(self, path: Path, make: Callable[[], object]) -> Path:
+        """`path` under the run store's root, made by `make` if it is not there; a render
+        from the store alone (`from_store`) makes nothing and refuses instead."""
         if not path.exists():
-            make_converged_reference(path, levels=levels, progress=self.settings.progress)
+            if self.settings.from_store:
+                raise StudyError(
+                    f"{path} is not in the run store, and a render from the store alone "
+                    "(--from-store) makes nothing: render without --from-store to make it"
+                )
+            make()
         return path
 
     def timing_note(self, run_seconds: float) -> str:

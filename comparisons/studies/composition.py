@@ -63,7 +63,7 @@ from comparisons.studies.composition_numbers import (
     run_measures,
     snapshot_index,
 )
-from comparisons.studies.failures import failed_records_block
+from comparisons.studies.failures import failed_runs_block
 from comparisons.studies.heavy_layer_numbers import particle_composition_check
 from comparisons.studies.method_variants import BEST, STOKES
 from mps.io import KIND_FLUID
@@ -231,15 +231,16 @@ def converged_reference(study: StartedStudy, p: CompositionPlan, smoothing: floa
         / f"{SCENE}-{'-'.join(map(str, p.reference_levels))}-t{p.end_time:g}{smooth}-"
         f"{code_hash(('reference.converged_composition',))}.nc"
     )
-    if not path.exists():
-        make_converged_rayleigh_taylor(
+    return study.kept(
+        path,
+        lambda: make_converged_rayleigh_taylor(
             path,
             levels=p.reference_levels,
             end_time=p.end_time,
             smoothing=smoothing,
             progress=study.settings.progress,
-        )
-    return path
+        ),
+    )
 
 
 # --------------------------------------------------------------------------- series
@@ -680,7 +681,7 @@ def _markdown(n: dict[str, Any], command: str, study: StartedStudy) -> str:
         ],
         command,
     )
-    lines += failed_records_block(n["failed"])
+    lines += failed_runs_block(n["failed"])
     # The study's runs: the main set and the second-overturn MPS runs (the other rows of the
     # after-the-first-overturn section are the reference's levels and the main set's FiPy runs).
     late_mps = [r for r in n["after_overturn"] if r["label"].startswith("MPS")]

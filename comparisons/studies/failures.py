@@ -58,7 +58,7 @@ def failure_details(record: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def failure_lines(failed: dict[str, Path]) -> list[str]:
+def failure_lines(failed: dict[str, str | Path]) -> list[str]:
     """One markdown item per failed run: its label, error text and record."""
     lines = []
     for label, path in failed.items():
@@ -70,17 +70,11 @@ def failure_lines(failed: dict[str, Path]) -> list[str]:
     return lines
 
 
-def failed_runs_block(failed: dict[str, Path], heading: str = "Runs that failed:") -> list[str]:
+def failed_runs_block(
+    failed: dict[str, str | Path], heading: str = "Runs that failed:"
+) -> list[str]:
     """A section's list of failed runs with their error texts under `heading` (nothing when
     every run finished)."""
     if not failed:
         return []
     return ["", heading, "", *failure_lines(failed)]
-
-
-def failed_records_block(failed: dict[str, Any]) -> list[str]:
-    """A section's list of failed runs by their records (nothing when every run finished)."""
-    if not failed:
-        return []
-    lines = ["", "Runs that failed (their records are in runs/):", ""]
-    return lines + [f"- {k}: `{v}`" for k, v in failed.items()]

@@ -48,7 +48,7 @@ from comparisons.studies.common import (
     tables_line,
     write_csv,
 )
-from comparisons.studies.failures import failed_records_block
+from comparisons.studies.failures import failed_runs_block
 from comparisons.studies.heavy_layer_numbers import (
     BENARD_REFERENCES,
     CHAOTIC_WINDOW,
@@ -565,7 +565,7 @@ def _markdown(numbers: dict[str, Any], command: str) -> str:
     lines += converged_section(numbers["converged"], p)
     lines += ["", "Wall time of every run (s):", ""]
     lines += [f"- {label}: {w:.1f}" for label, w in numbers["wall_times"].items()]
-    lines += failed_records_block(numbers["failed"])
+    lines += failed_runs_block(numbers["failed"])
     tables = [
         "heavy_layer_maxima.csv",
         "benard_steady.csv",

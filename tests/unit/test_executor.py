@@ -351,3 +351,39 @@ def test_an_arrangement_that_cannot_be_made_fails_the_runs_that_need_it(tmp_path
     assert record["kind"] == "exception" and "RelaxedArrangementError" in record["error"]
     assert "not steady" in record["traceback"]
     assert calls(log) == ["1.0"]  # the other runs went ahead
+
+
+# --------------------------------------------------------------------------- from the store
+
+
+def test_without_make_missing_nothing_runs_and_a_missing_run_reads_not_made(
+    tmp_path, monkeypatch, in_process
+):
+    from comparisons import relaxation
+
+    monkeypatch.setattr(
+        relaxation,
+        "make_relaxed_arrangement",
+        lambda *a, **kw: pytest.fail("a render from the store made an arrangement"),
+    )
+    store = RunStore(tmp_path / "runs", code_hash=fixed_hash)
+    log = tmp_path / "log"
+    stored, missing, failed = spec(1.0, log), spec(2.0, log), spec(3.0, log, fail=True)
+    execute_spec(stored, store.path_for(stored), store_key=store.key(stored))
+    store.record_failure(failed, "FloatingPointError: blew up at value 3.0", kind="exception")
+    specs = [stored, missing, failed, relaxed_spec(256)]
+    paths = run_specs(specs, store=store, workers=1, progress=False, make_missing=False)
+    assert calls(log) == ["1.0"]  # only the in-process run beforehand: nothing ran here
+    assert paths[0] == store.path_for(stored)
+    assert paths[2] == store.failure_path_for(failed)  # a real failure stays a failure
+    for path, missing_spec in ((paths[1], missing), (paths[3], specs[3])):
+        record = json.loads(path.read_text())
+        assert record["kind"] == "not-made" and record["error"] == executor.NOT_MADE_ERROR
+        assert record["run_key"] == store.key(missing_spec)
+        # kept apart: the store still lacks the run, so the next render that runs makes it
+        assert store.failure(missing_spec) is None and not store.has(missing_spec)
+    assert store.not_made_records() == sorted([paths[1], paths[3]])
+    store.clear_not_made()
+    assert store.not_made_records() == []
+    run_specs([missing], store=store, scheduler=in_process, progress=False)
+    assert calls(log) == ["1.0", "2.0"]

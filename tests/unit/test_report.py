@@ -479,6 +479,16 @@ def test_the_report_writes_one_page_per_study_and_links_each(tmp_path):
     assert report.write_study_page(sections[0], tmp_path) == tmp_path / "arrangement.md"
 
 
+def test_a_render_from_the_store_that_lacked_runs_says_so_before_the_verdict(tmp_path):
+    index = report.write_report(
+        _sections(), tmp_path, quick=False, full=True, elapsed=3.0, not_made=2
+    )
+    blocks = index.read_text().split("\n\n")
+    assert blocks[2].startswith("**Incomplete: rendered from the run store alone")
+    assert "lacked 2 run(s)" in blocks[2] and "`make compare FULL=1` makes them" in blocks[2]
+    assert blocks[3] == "## Verdict"
+
+
 def test_heading_anchors_follow_github():
     for name, anchor in ANCHORS.items():
         assert verdict.heading_anchor(HEADINGS[name]) == anchor
