@@ -97,14 +97,17 @@ def effect_rows(
 def answer_line(rows: list[dict[str, Any]]) -> str:
     """The one-line answer: per method, at the last time, over N: the (a)-(b) field
     difference and the gap of their at-particles errors, each against its floor, and the
-    counts where a run of the pair stopped."""
+    counts where a run of the pair stopped (or, rendered from the store alone, was not made)."""
     t = ERROR_TIMES[-1]
     parts = []
     for method in dict.fromkeys(r["method"] for r in rows):
         every = [r for r in rows if r["method"] == method and r["time"] == t]
         mine = [r for r in every if math.isfinite(r["difference_ab"])]
         missing = [r["particles"] for r in every if not math.isfinite(r["difference_ab"])]
-        stopped = f"; no (a)/(b) pair at N = {format_counts(missing)} (a run stopped)"
+        stopped = (
+            f"; no (a)/(b) pair at N = {format_counts(missing)} (a run stopped or was not made, "
+            "see the convergence page's failed runs)"
+        )
         if not mine:
             parts.append(f"{method}: no (a)/(b) pair completed" + stopped)
             continue

@@ -567,7 +567,7 @@ def test_the_arrangement_effect_is_judged_against_the_two_runs_floors(monkeypatc
     # A count whose (b) run stopped has no pair, and the answer says so.
     runs.append(StudyRun("relaxed 10000", None, "mps", "relaxed", 10000))
     out = effect.effect_rows(runs, rows, datasets, None, ("",))
-    assert "no (a)/(b) pair at N = 10,000 (a run stopped)" in effect.answer_line(out)
+    assert "no (a)/(b) pair at N = 10,000 (a run stopped or was not made" in effect.answer_line(out)
 
 
 def test_the_route_check_judges_the_split_route_by_two_full_builds():
