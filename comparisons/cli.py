@@ -33,6 +33,7 @@ from mps.options import (
     PRECONDITIONERS,
     RELAXATION_REFERENCE_COURANT,
     RELAXATION_SCALINGS,
+    SAME_LAPLACIAN,
     SHIFTING_COEFFICIENT_DEFAULT,
     SHIFTINGS,
     SOLVES,
@@ -65,6 +66,7 @@ MPS_FLAGS = {
     "pressure_increment": "pressure_increment",
     "gradient": "gradient",
     "laplacian": "laplacian",
+    "heat_laplacian": "heat_laplacian",
     "shifting": "shifting",
     "shifting_coefficient": "shifting_coefficient",
     "viscosity": "viscosity",
@@ -431,7 +433,12 @@ def build_parser() -> argparse.ArgumentParser:
         "pressure equation gives the increment, [0, 1] (0: non-incremental, the seed's) [0]",
     )
     m.add_argument("--gradient", help=f"pressure gradient: {' | '.join(GRADIENTS)}")
-    m.add_argument("--laplacian", help=f"viscosity/diffusion Laplacian: {' | '.join(LAPLACIANS)}")
+    m.add_argument("--laplacian", help=f"viscosity Laplacian: {' | '.join(LAPLACIANS)}")
+    m.add_argument(
+        "--heat-laplacian",
+        help=f"heat-diffusion Laplacian: {SAME_LAPLACIAN} (that of --laplacian) | "
+        f"{' | '.join(LAPLACIANS)}",
+    )
     m.add_argument("--shifting", help=f"particle shifting: {' | '.join(SHIFTINGS)}")
     m.add_argument(
         "--shifting-coefficient",

@@ -150,6 +150,7 @@ def diffuse(
     method: str,
     source: np.ndarray | None,
     phase: str,
+    laplacian: str,
     tolerance: float = 0.0,
     scale: float = 0.0,
     guess: np.ndarray | None = None,
@@ -161,7 +162,8 @@ def diffuse(
     level as the fluid values they reflect. `scale`: the size of the field phi is a part
     of (the speed, for a velocity component), for the implicit solve's absolute floor.
     `guess`: the implicit solve's start (default: the right-hand side). `preconditioner`:
-    the implicit solve's reused AMG (mps.viscous_amg; default Jacobi). `tolerance`: the
+    the implicit solve's reused AMG (mps.viscous_amg; default Jacobi). `laplacian`: which
+    Laplacian, "standard" or "lsmps" (the scheme's viscous or heat one). `tolerance`: the
     implicit solve's relative residual (its own option, MPSOptions.solve_tolerance); `phase`
     names the timer phase only.
     """
@@ -170,7 +172,7 @@ def diffuse(
     if method == "explicit":
         phi_all = np.concatenate([phi, ghost_sign * (hood.mirror @ phi) + ghost_offset])
         with stepper.timer.phase(phase):
-            if stepper.scheme.laplacian == "lsmps":
+            if laplacian == "lsmps":
                 lap = cons.pair_operator(
                     phi_all, hood.lsmps_laplacian, hood.offsets, hood.indices, s.n_fluid
                 )
@@ -188,7 +190,7 @@ def diffuse(
             if source is not None:
                 out += dt * source
         return out
-    L, diag = stepper._fluid_laplacian(hood)
+    L, diag = stepper._fluid_laplacian(hood, laplacian)
     alpha = dt * diffusivity
     if not tolerance > 0.0:
         raise ValueError(f"diffuse: tolerance = {tolerance!r}: an implicit solve needs one > 0")

@@ -55,6 +55,7 @@ PPE_SOURCES: dict[str, str] = {
 GRADIENTS = ("min-reference", "corrected", "lsmps")
 # Laplacian of viscosity and heat diffusion (the pressure matrix stays the standard one).
 LAPLACIANS = ("standard", "lsmps")
+SAME_LAPLACIAN = "same"  # heat_laplacian: the viscous one (option laplacian)
 SHIFTINGS = ("none", "fickian")  # particle shifting after the correction (Lind et al. 2012)
 # How buoyancy enters the momentum equation (mps.buoyancy): the seed's full Pr Ra (T - B C),
 # or its horizontal anomaly (less its horizontal mean at each height, a pure pressure term).
@@ -127,6 +128,13 @@ class MPSOptions:
     pressure_increment: float = 0.0
     gradient: str = "min-reference"
     laplacian: str = "standard"
+    # The heat-diffusion Laplacian: "same" follows `laplacian`. The standard Laplacian is not
+    # exact for a linear field on displaced particles, so it gives the conductive state a
+    # spurious source: on the lattice displaced by e times the free-slip onset mode's flow,
+    # +5.96 e / +10.3 e on the mode at N = 900 / 3,600 against its own diffusion -19.7 e
+    # (tests/verification/test_mps_operators.py), and the best preset's mode grows below
+    # onset (tests/verification/test_onset.py). LSMPS is exact for linear fields.
+    heat_laplacian: str = "same"
     shifting: str = "none"
     # A of Lind et al. (2012): D = A l0 |u_i| dt.
     shifting_coefficient: float = SHIFTING_COEFFICIENT_DEFAULT
@@ -204,6 +212,7 @@ class MPSOptions:
             )
         _choice("gradient", self.gradient, GRADIENTS)
         _choice("laplacian", self.laplacian, LAPLACIANS)
+        _choice("heat_laplacian", self.heat_laplacian, (SAME_LAPLACIAN, *LAPLACIANS))
         _choice("shifting", self.shifting, SHIFTINGS)
         if _number("shifting_coefficient", self.shifting_coefficient) <= 0.0:
             raise _err("shifting_coefficient", self.shifting_coefficient, "must be > 0")
@@ -239,6 +248,11 @@ class MPSOptions:
         if self.particles is None and self.spacing is None:
             return DEFAULT_PARTICLES
         return self.particles
+
+    @property
+    def resolved_heat_laplacian(self) -> str:
+        """The heat-diffusion Laplacian (`heat_laplacian`, or `laplacian` if "same")."""
+        return self.laplacian if self.heat_laplacian == SAME_LAPLACIAN else self.heat_laplacian
 
     def solve_tolerance(self, solve: str) -> float:
         """The relative residual of linear solve `solve` (one of SOLVES)."""

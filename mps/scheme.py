@@ -29,7 +29,8 @@ class Scheme:
     diffusion: str  # implicit | explicit
     ppe_source: str
     gradient: str  # pressure gradient: min-reference | corrected | lsmps
-    laplacian: str  # viscosity and heat diffusion: standard | lsmps
+    laplacian: str  # viscosity: standard | lsmps
+    heat_laplacian: str  # heat diffusion: standard | lsmps
     shifting: str  # none | fickian
     Ra: float
     Pr: float
@@ -62,7 +63,8 @@ class Scheme:
                 terms.append("buoyancy:compositional")
             terms.append(f"pressure:{self.ppe_source}{grad}")
         if self.energy:
-            terms.append(f"diffusion:{self.diffusion}{lap}")
+            heat = "" if self.heat_laplacian == "standard" else f"@{self.heat_laplacian}"
+            terms.append(f"diffusion:{self.diffusion}{heat}")
         if self.shifts:
             terms.append(f"shifting:{self.shifting}")
         return tuple(terms)
@@ -82,6 +84,7 @@ def scheme_for(scene: Scene, options: MPSOptions) -> Scheme:
         ppe_source=options.ppe_source,
         gradient=options.gradient,
         laplacian=options.laplacian,
+        heat_laplacian=options.resolved_heat_laplacian,
         shifting=options.shifting,
         Ra=scene.Ra,
         Pr=scene.Pr,

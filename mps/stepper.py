@@ -35,7 +35,7 @@ density, and so the pressure correction, sees them so (mps.ppe_sources.velocitie
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -112,8 +112,9 @@ class Neighbourhood:
     indices: np.ndarray
     distances: np.ndarray
     mirror: sp.csr_matrix  # (ghost x fluid) interpolation at mirror points
-    laplacian: sp.csr_matrix | None = None  # fluid rows x all particles at r^n ([L_ff | L_fg])
-    laplacian_diagonal: np.ndarray | None = None
+    # Per Laplacian ("standard", "lsmps"): fluid rows x all particles at r^n ([L_ff | L_fg])
+    # and the position of each row's diagonal in its data.
+    laplacians: dict[str, tuple[sp.csr_matrix, np.ndarray]] = field(default_factory=dict)
     lsmps_laplacian: np.ndarray | None = None  # per-pair LSMPS Laplacian coefficients at r^n
 
 
@@ -226,7 +227,7 @@ class Stepper:
             )
             mirror = sp.csr_matrix((coef, m_idx, m_off), shape=(s.n_ghost, s.n_fluid))
         hood = Neighbourhood(offsets, indices, distances, mirror)
-        if self.scheme.laplacian == "lsmps":
+        if "lsmps" in (self.scheme.laplacian, self.scheme.heat_laplacian):
             self._lsmps_laplacian(hood, state.x, state.y)
         if not self.scheme.flow:
             self._static = hood
@@ -250,14 +251,15 @@ class Stepper:
                 )
         return hood.lsmps_laplacian
 
-    def _fluid_laplacian(self, hood: Neighbourhood) -> tuple[sp.csr_matrix, np.ndarray]:
-        """The Laplacian at r^n over fluid rows and every particle's column, [L_ff | L_fg]
-        (ghost column j is particle j), and the position of each row's diagonal in its data."""
-        if hood.laplacian is None:
+    def _fluid_laplacian(self, hood: Neighbourhood, kind: str) -> tuple[sp.csr_matrix, np.ndarray]:
+        """The Laplacian `kind` ("standard" or "lsmps") at r^n over fluid rows and every
+        particle's column, [L_ff | L_fg] (ghost column j is particle j), and the position of
+        each row's diagonal in its data; built once per neighbourhood and kind."""
+        if kind not in hood.laplacians:
             s = self.system
             c = s.constants
             with self.timer.phase("assembly"):
-                if self.scheme.laplacian == "lsmps":
+                if kind == "lsmps":
                     l_ptr, l_cols, l_data, diag = ops.pair_matrix(
                         hood.lsmps_laplacian, hood.offsets, hood.indices, s.n_fluid, s.n_total
                     )
@@ -277,9 +279,9 @@ class Stepper:
                         c.laplacian_coef,
                         s.n_fluid,
                     )
-                hood.laplacian = sp.csr_matrix((data, cols, indptr), shape=(s.n_fluid, s.n_total))
-                hood.laplacian_diagonal = diag
-        return hood.laplacian, hood.laplacian_diagonal
+                matrix = sp.csr_matrix((data, cols, indptr), shape=(s.n_fluid, s.n_total))
+                hood.laplacians[kind] = (matrix, diag)
+        return hood.laplacians[kind]
 
     # ------------------------------------------------------------------ ghost values
     def ghost_velocity(self, hood: Neighbourhood, u: np.ndarray, v: np.ndarray):
@@ -408,6 +410,7 @@ class Stepper:
                 sc.viscosity,
                 force_u,
                 "viscosity_solve",
+                sc.laplacian,
                 tolerance=self.options.solve_tolerance("viscosity"),
                 scale=speed,
                 guess=self._implicit_guess("u", state, state.u, dt),
@@ -423,6 +426,7 @@ class Stepper:
                 sc.viscosity,
                 force,
                 "viscosity_solve",
+                sc.laplacian,
                 tolerance=self.options.solve_tolerance("viscosity"),
                 scale=speed,
                 guess=self._implicit_guess("v", state, state.v, dt),
@@ -488,6 +492,7 @@ class Stepper:
                 sc.diffusion,
                 None,
                 "diffusion_solve",
+                sc.heat_laplacian,
                 tolerance=self.options.solve_tolerance("diffusion"),
                 guess=self._implicit_guess("T", state, state.T, dt),
             )

@@ -165,7 +165,7 @@ def test_fused_bicgstab_matches_scipy_on_the_viscous_operator(jittered, rng):
     stepper, state, hood = jittered
     s = stepper.system
     nf = s.n_fluid
-    L, diag = stepper._fluid_laplacian(hood)
+    L, diag = stepper._fluid_laplacian(hood, "standard")
     alpha = 7.0 * 2e-5
     sign = s.ghosts.sign_u
 

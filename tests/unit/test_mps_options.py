@@ -35,6 +35,7 @@ def test_defaults_give_the_seed_lattice():
         ({"ppe_compressibility": float("inf")}, "ppe_compressibility"),
         ({"gradient": "cmps"}, "gradient"),
         ({"laplacian": "hl"}, "laplacian"),
+        ({"heat_laplacian": "hl"}, "heat_laplacian"),
         ({"shifting": "xu"}, "shifting"),
         ({"shifting_coefficient": 0.0}, "shifting_coefficient"),
         ({"shifting_coefficient": "2"}, "shifting_coefficient"),
@@ -181,3 +182,24 @@ def test_a_file_of_fluid_particles_only_gets_the_walls_of_its_lattice():
     systems = [build_system(scene, resolve(scene, o), o) for o in (by_name, by_file)]
     assert systems[0].n_wall > 0 and systems[0].n_dummy > 0
     assert (systems[1].n_wall, systems[1].n_dummy) == (systems[0].n_wall, systems[0].n_dummy)
+
+
+def test_the_heat_laplacian_follows_the_viscous_one_unless_set():
+    from mps.scene import load_scene
+    from mps.scheme import scheme_for
+
+    scene = load_scene("hot_blob")
+    assert MPSOptions().resolved_heat_laplacian == "standard"
+    assert MPSOptions(laplacian="lsmps").resolved_heat_laplacian == "lsmps"
+    mixed = MPSOptions(heat_laplacian="lsmps")
+    assert (mixed.laplacian, mixed.resolved_heat_laplacian) == ("standard", "lsmps")
+    assert scheme_for(scene, mixed).active_terms == (
+        "viscosity:implicit",
+        "buoyancy:thermal",
+        "pressure:density",
+        "diffusion:implicit@lsmps",
+    )
+    assert (
+        scheme_for(scene, MPSOptions(laplacian="lsmps", heat_laplacian="standard")).active_terms[-1]
+        == "diffusion:implicit"
+    )

@@ -73,6 +73,7 @@ def _tangential_speed_near_bottom(bottom: str, method: str) -> float:
             method,
             None,
             "viscosity_solve",
+            stepper.scheme.laplacian,
             tolerance=stepper.options.solve_tolerance("viscosity"),
         )
     x, y = state.x[: s.n_fluid], state.y[: s.n_fluid]

@@ -94,7 +94,16 @@ def _conductive_source_on_the_onset_mode(n: int, **options) -> float:
     hood = stepper.find_neighbours(state)
     fluid_t = 1.0 - state.y[:nf]
     stepped = stepper.diffuse(
-        hood, fluid_t, g.sign_T, g.offset_T, 1.0, 1.0, "explicit", None, "diffusion_solve"
+        hood,
+        fluid_t,
+        g.sign_T,
+        g.offset_T,
+        1.0,
+        1.0,
+        "explicit",
+        None,
+        "diffusion_solve",
+        stepper.scheme.heat_laplacian,
     )
     lap = stepped - fluid_t
     phi = np.cos(np.pi * x0) * np.sin(np.pi * y0)

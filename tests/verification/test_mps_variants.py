@@ -345,6 +345,7 @@ def test_implicit_solve_of_a_round_off_component():
         "implicit",
         None,
         "viscosity_solve",
+        stepper.scheme.laplacian,
     )
     out = stepper.diffuse(
         *args, tolerance=stepper.options.solve_tolerance("viscosity"), scale=100.0

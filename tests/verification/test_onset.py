@@ -25,11 +25,22 @@ BELOW, ABOVE = 0.8, 1.25  # Ra / Ra_c on either side of onset
 FIT_FROM = 0.1  # fit log(KE) after the start-up transient (viscous time 1/(Pr k^2) ~ 0.007)
 
 
-def onset_scene(ra_factor: float, end_time: float = 0.4, amplitude: float = 0.01) -> Scene:
-    """benard at Ra = ra_factor Ra_c, starting from the conductive state plus mode (1, 1)."""
+def critical_rayleigh(Lx: float = 1.0) -> float:
+    """Ra_c of the (1, 1) free-slip mode in an Lx x 1 box: (a^2 + pi^2)^3 / a^2, a = pi / Lx
+    (8 pi^4 for the unit square)."""
+    a2 = (math.pi / Lx) ** 2
+    return (a2 + math.pi**2) ** 3 / a2
+
+
+def onset_scene(
+    ra_factor: float, end_time: float = 0.4, amplitude: float = 0.01, Lx: float = 1.0
+) -> Scene:
+    """benard in an Lx x 1 box at Ra = ra_factor Ra_c(Lx), starting from the conductive state
+    plus mode (1, 1)."""
     data = tomllib.loads(builtin_scene_text("benard"))
     data["name"] = "onset"
-    data["physics"]["Ra"] = ra_factor * RA_CRITICAL
+    data["domain"]["Lx"] = Lx
+    data["physics"]["Ra"] = ra_factor * critical_rayleigh(Lx)
     data["initial"] = {
         "temperature": {"profile": "conductive"},
         "perturbation": {"amplitude": amplitude, "mode": [1, 1], "seed": 0},
@@ -38,11 +49,12 @@ def onset_scene(ra_factor: float, end_time: float = 0.4, amplitude: float = 0.01
     return scene.replace(end_time=end_time, output_times=(0.0, end_time), diagnostics_interval=0.01)
 
 
-def linear_growth_rate(ra_factor: float, Pr: float = PR) -> float:
+def linear_growth_rate(ra_factor: float, Pr: float = PR, Lx: float = 1.0) -> float:
     """sigma of the (1, 1) free-slip mode: the larger root of the dispersion relation."""
-    a2 = math.pi**2
-    k2 = 2.0 * a2
-    A, B, C = 1.0 / Pr, k2 * (1.0 + 1.0 / Pr), k2 * k2 - ra_factor * RA_CRITICAL * a2 / k2
+    a2 = (math.pi / Lx) ** 2
+    k2 = a2 + math.pi**2
+    ra = ra_factor * critical_rayleigh(Lx)
+    A, B, C = 1.0 / Pr, k2 * (1.0 + 1.0 / Pr), k2 * k2 - ra * a2 / k2
     return (-B + math.sqrt(B * B - 4.0 * A * C)) / (2.0 * A)
 
 
@@ -53,7 +65,9 @@ def measured_growth_rate(t: np.ndarray, kinetic_energy: np.ndarray, fit_from: fl
 
 
 def test_linear_theory_has_onset_at_8_pi4():
+    assert critical_rayleigh() == pytest.approx(RA_CRITICAL)
     assert linear_growth_rate(1.0) == pytest.approx(0.0, abs=1e-9)
+    assert linear_growth_rate(1.0, Lx=2.0) == pytest.approx(0.0, abs=1e-9)
     assert linear_growth_rate(BELOW) < 0.0 < linear_growth_rate(ABOVE)
 
 
@@ -118,16 +132,18 @@ MODE_FIT_FROM = 0.05
 MODE_END = 0.2
 
 
-def linear_onset_scene(ra_factor: float, amplitude: float = LINEAR_AMPLITUDE) -> Scene:
+def linear_onset_scene(
+    ra_factor: float, amplitude: float = LINEAR_AMPLITUDE, Lx: float = 1.0
+) -> Scene:
     """onset_scene to t = 0.2 with a snapshot every 0.01, for the mode fit."""
     times = tuple(np.round(np.arange(0.0, MODE_END + 1e-9, 0.01), 6))
-    return onset_scene(ra_factor, end_time=MODE_END, amplitude=amplitude).replace(
-        output_times=times
-    )
+    scene = onset_scene(ra_factor, end_time=MODE_END, amplitude=amplitude, Lx=Lx)
+    return scene.replace(output_times=times)
 
 
-def mode_amplitudes(ds) -> np.ndarray:
-    """The (1, 1) mode's temperature amplitude at each snapshot of a grid or particle run."""
+def mode_amplitudes(ds, Lx: float = 1.0) -> np.ndarray:
+    """The (1, 1) mode's temperature amplitude at each snapshot of a grid or particle run in
+    an Lx x 1 box."""
     if "kind" in ds:
         from mps.io import KIND_FLUID
 
@@ -139,15 +155,15 @@ def mode_amplitudes(ds) -> np.ndarray:
         xs = np.broadcast_to(X, ds["T"].shape)
         ys = np.broadcast_to(Y, ds["T"].shape)
         ts = ds["T"].values
-    phi = np.cos(np.pi * xs) * np.sin(np.pi * ys)
+    phi = np.cos(np.pi * xs / Lx) * np.sin(np.pi * ys)
     axes = tuple(range(1, phi.ndim))
     return np.sum((ts - (1.0 - ys)) * phi, axis=axes) / np.sum(phi * phi, axis=axes)
 
 
-def mode_growth_rate(ds) -> float:
+def mode_growth_rate(ds, Lx: float = 1.0) -> float:
     """sigma from a straight-line fit of log |a(t)| over t >= MODE_FIT_FROM (a^2 grows as the
     kinetic energy does, so measured_growth_rate fits it)."""
-    return measured_growth_rate(ds["time"].values, mode_amplitudes(ds) ** 2, MODE_FIT_FROM)
+    return measured_growth_rate(ds["time"].values, mode_amplitudes(ds, Lx) ** 2, MODE_FIT_FROM)
 
 
 @pytest.mark.parametrize("ra_factor", [BELOW, ABOVE])
@@ -175,13 +191,16 @@ def test_amplitude_0p1_is_outside_the_linear_regime():
     assert sigma < 0.85 * linear_growth_rate(ABOVE), sigma
 
 
-def _mps_mode_rate(ra_factor: float, particles: int = MPS_PARTICLES, **changes) -> float:
+def _mps_mode_rate(
+    ra_factor: float, particles: int = MPS_PARTICLES, Lx: float = 1.0, **changes
+) -> float:
     from mps.options import MPSOptions
     from mps.presets import preset_options
     from mps.run import run_mps
 
     options = MPSOptions.from_dict({**preset_options("best"), "particles": particles, **changes})
-    return mode_growth_rate(run_mps(linear_onset_scene(ra_factor), options, progress=False))
+    ds = run_mps(linear_onset_scene(ra_factor, Lx=Lx), options, progress=False)
+    return mode_growth_rate(ds, Lx)
 
 
 BEST_LINEAR_FAILS = pytest.mark.xfail(
@@ -209,20 +228,20 @@ def test_mps_best_preset_linear_onset_rate(ra_factor: float):
     assert abs(sigma - theory) / abs(theory) < 0.05, (sigma, theory)
 
 
-LSMPS_PARTICLES = 3600  # 60 x 60; ~15 s per run on 2 shared cores (measured 2026-12-18)
-LSMPS_ABOVE_FAILS = pytest.mark.xfail(
-    strict=True,
-    reason="measured 2026-12-18, best preset with laplacian = lsmps, amplitude 1e-3: sigma "
-    "at 1.25 Ra_c +13.0 % / +5.5 % / +4.2 % above theory at N = 900 / 3,600 / 14,400 "
-    "(at 0.8 Ra_c +12.9 % / +2.7 % / -2.9 %): just outside 5 % at 3,600.",
-)
+# The best preset with the LSMPS Laplacian for heat diffusion only (heat_laplacian; the
+# viscous Laplacian stays the standard one), amplitude 1e-3, measured 2026-12-18 against
+# theory: unit box, 0.8 / 1.25 Ra_c: +11.4 % / +11.1 % at N = 900, +2.2 % / +4.7 % at 3,600
+# (order in l0 2.4 / 1.2); 2 x 1 box, 0.8 / 1.5 Ra_c(2) = 608.8 / 1141.5: +6.0 % / +6.8 % at
+# N = 1,800, +2.9 % / +4.8 % at 3,528. With the LSMPS Laplacian for viscosity too it is
+# +12.9 % / +13.0 % at 900 and +2.7 % / +5.5 % at 3,600 in the unit box, no better.
+HEAT_LSMPS_CASES = [(1.0, BELOW, 3600), (1.0, ABOVE, 3600), (2.0, BELOW, 3528), (2.0, 1.5, 3528)]
 
 
-@pytest.mark.parametrize("ra_factor", [BELOW, pytest.param(ABOVE, marks=LSMPS_ABOVE_FAILS)])
-def test_mps_lsmps_laplacian_linear_onset_rate(ra_factor: float):
-    """The best preset with the LSMPS Laplacian, which is exact for linear fields, in the
-    linear regime at N = 3,600 (measured above, in the xfail's reason). Bound: issue 18
-    must 8's 5 %."""
-    sigma = _mps_mode_rate(ra_factor, particles=LSMPS_PARTICLES, laplacian="lsmps")
-    theory = linear_growth_rate(ra_factor)
+@pytest.mark.parametrize("Lx, ra_factor, particles", HEAT_LSMPS_CASES)
+def test_mps_best_with_the_lsmps_heat_laplacian_has_the_linear_onset_rate(
+    Lx: float, ra_factor: float, particles: int
+):
+    """Issue 18 must 8: within 5 % of linear theory at N <= 3,600 (measured above)."""
+    sigma = _mps_mode_rate(ra_factor, particles=particles, Lx=Lx, heat_laplacian="lsmps")
+    theory = linear_growth_rate(ra_factor, Lx=Lx)
     assert abs(sigma - theory) / abs(theory) < 0.05, (sigma, theory)
