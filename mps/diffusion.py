@@ -163,7 +163,7 @@ def diffuse(
     of (the speed, for a velocity component), for the implicit solve's absolute floor.
     `guess`: the implicit solve's start (default: the right-hand side). `preconditioner`:
     the implicit solve's reused AMG (mps.viscous_amg; default Jacobi). `laplacian`: which
-    Laplacian, "standard" or "lsmps" (the scheme's viscous or heat one). `tolerance`: the
+    Laplacian, one of mps.options.LAPLACIANS (the scheme's viscous or heat one). `tolerance`: the
     implicit solve's relative residual (its own option, MPSOptions.solve_tolerance); `phase`
     names the timer phase only.
     """
@@ -172,9 +172,9 @@ def diffuse(
     if method == "explicit":
         phi_all = np.concatenate([phi, ghost_sign * (hood.mirror @ phi) + ghost_offset])
         with stepper.timer.phase(phase):
-            if laplacian == "lsmps":
+            if laplacian != "standard":
                 lap = cons.pair_operator(
-                    phi_all, hood.lsmps_laplacian, hood.offsets, hood.indices, s.n_fluid
+                    phi_all, hood.pair_laplacians[laplacian], hood.offsets, hood.indices, s.n_fluid
                 )
             else:
                 lap = ops.laplacian(

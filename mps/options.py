@@ -54,7 +54,9 @@ PPE_SOURCES: dict[str, str] = {
 # corrective matrix, Khayyer & Gotoh 2011 / Duan et al. 2018), lsmps (Tamai & Koshizuka 2014).
 GRADIENTS = ("min-reference", "corrected", "lsmps")
 # Laplacian of viscosity and heat diffusion (the pressure matrix stays the standard one).
-LAPLACIANS = ("standard", "lsmps")
+# "corrected": the standard one less the term it gives a linear field on displaced particles
+# (mps.kernels.consistent.linear_corrected_laplacian); "lsmps": exact for quadratics.
+LAPLACIANS = ("standard", "corrected", "lsmps")
 SAME_LAPLACIAN = "same"  # heat_laplacian: the viscous one (option laplacian)
 SHIFTINGS = ("none", "fickian")  # particle shifting after the correction (Lind et al. 2012)
 # How buoyancy enters the momentum equation (mps.buoyancy): the seed's full Pr Ra (T - B C),

@@ -112,10 +112,11 @@ class Neighbourhood:
     indices: np.ndarray
     distances: np.ndarray
     mirror: sp.csr_matrix  # (ghost x fluid) interpolation at mirror points
-    # Per Laplacian ("standard", "lsmps"): fluid rows x all particles at r^n ([L_ff | L_fg])
+    # Per Laplacian (mps.options.LAPLACIANS): fluid rows x all particles at r^n ([L_ff | L_fg])
     # and the position of each row's diagonal in its data.
     laplacians: dict[str, tuple[sp.csr_matrix, np.ndarray]] = field(default_factory=dict)
-    lsmps_laplacian: np.ndarray | None = None  # per-pair LSMPS Laplacian coefficients at r^n
+    # Per pair Laplacian ("lsmps", "corrected"): per-pair coefficients over fluid rows at r^n.
+    pair_laplacians: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 class Stepper:
@@ -227,44 +228,44 @@ class Stepper:
             )
             mirror = sp.csr_matrix((coef, m_idx, m_off), shape=(s.n_ghost, s.n_fluid))
         hood = Neighbourhood(offsets, indices, distances, mirror)
-        if "lsmps" in (self.scheme.laplacian, self.scheme.heat_laplacian):
-            self._lsmps_laplacian(hood, state.x, state.y)
+        for kind in {self.scheme.laplacian, self.scheme.heat_laplacian} - {"standard"}:
+            self._pair_laplacian(hood, kind, state.x, state.y)
         if not self.scheme.flow:
             self._static = hood
         return hood
 
-    def _lsmps_laplacian(self, hood: Neighbourhood, state_x, state_y) -> np.ndarray:
-        """Per-pair LSMPS Laplacian coefficients over fluid rows at r^n (radius r_e(Laplacian):
-        the quadratic fit needs the larger neighbourhood; computed once per neighbourhood)."""
-        if hood.lsmps_laplacian is None:
+    def _pair_laplacian(self, hood: Neighbourhood, kind: str, state_x, state_y) -> np.ndarray:
+        """Per-pair coefficients of Laplacian `kind` over fluid rows at r^n, radius
+        r_e(Laplacian), computed once per neighbourhood: "lsmps" (the quadratic fit needs the
+        larger neighbourhood) or "corrected" (the standard one made exact for linear fields,
+        mps.kernels.consistent.linear_corrected_laplacian)."""
+        if kind not in hood.pair_laplacians:
             s = self.system
+            c = s.constants
+            args = (state_x, state_y, hood.offsets, hood.indices, hood.distances, c.re_laplacian)
             with self.timer.phase("assembly"):
-                _, _, hood.lsmps_laplacian = cons.lsmps_coefficients(
-                    state_x,
-                    state_y,
-                    hood.offsets,
-                    hood.indices,
-                    hood.distances,
-                    s.constants.re_laplacian,
-                    s.l0,
-                    s.n_fluid,
-                )
-        return hood.lsmps_laplacian
+                if kind == "lsmps":
+                    coef = cons.lsmps_coefficients(*args, s.l0, s.n_fluid)[2]
+                else:
+                    coef = cons.linear_corrected_laplacian(*args, c.laplacian_coef, s.n_fluid)
+                hood.pair_laplacians[kind] = coef
+        return hood.pair_laplacians[kind]
 
     def _fluid_laplacian(self, hood: Neighbourhood, kind: str) -> tuple[sp.csr_matrix, np.ndarray]:
-        """The Laplacian `kind` ("standard" or "lsmps") at r^n over fluid rows and every
+        """The Laplacian `kind` (one of mps.options.LAPLACIANS) at r^n over fluid rows and every
         particle's column, [L_ff | L_fg] (ghost column j is particle j), and the position of
         each row's diagonal in its data; built once per neighbourhood and kind."""
         if kind not in hood.laplacians:
             s = self.system
             c = s.constants
             with self.timer.phase("assembly"):
-                if kind == "lsmps":
+                if kind != "standard":
+                    pairs = hood.pair_laplacians[kind]
                     l_ptr, l_cols, l_data, diag = ops.pair_matrix(
-                        hood.lsmps_laplacian, hood.offsets, hood.indices, s.n_fluid, s.n_total
+                        pairs, hood.offsets, hood.indices, s.n_fluid, s.n_total
                     )
                     g_ptr, g_cols, g_data = ops.pair_ghost_block(
-                        hood.lsmps_laplacian, hood.offsets, hood.indices, s.n_fluid, s.n_fluid
+                        pairs, hood.offsets, hood.indices, s.n_fluid, s.n_fluid
                     )
                     indptr, cols, data = ops.join_ghost_columns(
                         l_ptr, l_cols, l_data, g_ptr, g_cols, g_data, s.n_fluid

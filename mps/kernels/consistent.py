@@ -1,4 +1,5 @@
-"""Consistent MPS operators on CSR neighbour lists (Numba): corrected gradient and LSMPS.
+"""Consistent MPS operators on CSR neighbour lists (Numba): corrected gradient, the
+linear-corrected Laplacian and LSMPS.
 
 Both return per-pair coefficient arrays (length offsets[n_rows], zero for pairs at or
 beyond the operator's radius) applied with `pair_operator`: sum_k coef[k] (phi_j - phi_i).
@@ -10,6 +11,9 @@ The pair weight is the seed's w = re/r - 1 (mps.kernels.operators.weight).
   MPS coefficients (d/n0) r_ij w / r^2 where lambda_min / lambda_max of it is below
   CORRECTED_MIN_EIGEN_RATIO (a neighbourhood close to a line: the inverse would amplify
   noise by more than 1 / ratio).
+- Linear-corrected Laplacian: the standard Laplacian less the term it gives a linear field,
+  b_i . grad phi_i with b_i = sum w r_ij (`linear_corrected_laplacian`); exact for linear
+  fields, equal to the standard one where the neighbourhood is point-symmetric.
 - LSMPS (Tamai & Koshizuka 2014), quadratic basis p = [x/s, y/s, x^2/s^2, xy/s^2, y^2/s^2]
   of r_ij: D_i = M_i^-1 sum w p (phi_j - phi_i), M_i = sum w p p^T; exact for quadratics.
   The coefficients do not depend on the scale s except through rounding; s only conditions
@@ -115,6 +119,57 @@ def corrected_gradient_coefficients(x, y, offsets, indices, distances, re, n0, n
                 cx[k] = 0.0
                 cy[k] = 0.0
     return cx, cy
+
+
+@nb.njit(cache=True, parallel=PARALLEL)
+def linear_corrected_laplacian(x, y, offsets, indices, distances, re, coef, n_rows):
+    """Per-pair coefficients of the standard Laplacian made exact for linear fields.
+
+    a_k = coef w_k (1 - b_i^T M_i^-1 r_ij), b_i = sum w r_ij, M_i = sum w r_ij (x) r_ij:
+    the standard coef sum w (phi_j - phi_i) less coef b_i . grad phi_i, with grad phi_i the
+    weighted least-squares gradient of the same pairs, so sum_k a_k (g . r_ij) = 0 for any
+    g. Where the pairs are point-symmetric about i (a full lattice, ghosts included)
+    b_i = 0 and it is the standard Laplacian. A row whose M_i has lambda_min / lambda_max
+    below CORRECTED_MIN_EIGEN_RATIO keeps the standard coefficients.
+    """
+    total = offsets[n_rows]
+    out = np.empty(total, dtype=np.float64)
+    for i in nb.prange(n_rows):
+        a = offsets[i]
+        b = offsets[i + 1]
+        mxx = mxy = myy = 0.0
+        bx = by = 0.0
+        for k in range(a, b):
+            r = distances[k]
+            if r < re:
+                j = indices[k]
+                w = re / r - 1.0
+                ex = x[j] - x[i]
+                ey = y[j] - y[i]
+                bx += w * ex
+                by += w * ey
+                mxx += w * ex * ex
+                mxy += w * ex * ey
+                myy += w * ey * ey
+        half_trace = 0.5 * (mxx + myy)
+        spread = np.sqrt(0.25 * (mxx - myy) ** 2 + mxy * mxy)
+        lam_max = half_trace + spread
+        lam_min = half_trace - spread
+        # g = M^-1 b, so that a_k = coef w_k (1 - g . r_ij)
+        gx = gy = 0.0
+        if lam_max > 0.0 and lam_min > CORRECTED_MIN_EIGEN_RATIO * lam_max:
+            det = mxx * myy - mxy * mxy
+            gx = (myy * bx - mxy * by) / det
+            gy = (mxx * by - mxy * bx) / det
+        for k in range(a, b):
+            r = distances[k]
+            if r < re:
+                j = indices[k]
+                w = re / r - 1.0
+                out[k] = coef * w * (1.0 - gx * (x[j] - x[i]) - gy * (y[j] - y[i]))
+            else:
+                out[k] = 0.0
+    return out
 
 
 @nb.njit(cache=True)

@@ -41,6 +41,30 @@ def corrected_gradient(
     return cx, cy
 
 
+def linear_corrected_laplacian(
+    x: np.ndarray, y: np.ndarray, re: float, coef: float, n_rows: int
+) -> np.ndarray:
+    """Dense coefficients of the standard Laplacian coef sum w (phi_j - phi_i) less coef
+    b_i . grad phi_i, grad phi_i the least-squares gradient with the same weights and
+    b_i = sum w r_ij (the standard coefficients where that moment matrix is degenerate)."""
+    dx, dy, r, w = _rows(x, y, re, n_rows)
+    w = np.where(r < re, w, 0.0)
+    out = coef * w
+    for i in range(n_rows):
+        m = np.array(
+            [
+                [(w[i] * dx[i] * dx[i]).sum(), (w[i] * dx[i] * dy[i]).sum()],
+                [(w[i] * dx[i] * dy[i]).sum(), (w[i] * dy[i] * dy[i]).sum()],
+            ]
+        )
+        lam = np.linalg.eigvalsh(m)
+        if lam[1] > 0.0 and lam[0] > CORRECTED_MIN_EIGEN_RATIO * lam[1]:
+            b = np.array([(w[i] * dx[i]).sum(), (w[i] * dy[i]).sum()])
+            grad = np.linalg.solve(m, np.stack([w[i] * dx[i], w[i] * dy[i]]))
+            out[i] -= coef * (b @ grad)
+    return out
+
+
 def lsmps(
     x: np.ndarray, y: np.ndarray, re: float, scale: float, n_rows: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

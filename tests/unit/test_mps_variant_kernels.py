@@ -75,6 +75,20 @@ def test_lsmps_equals_numpy(cloud, re, scale):
         _close(a, _gather(b, off, idx, nr))
 
 
+def test_linear_corrected_laplacian_equals_numpy_and_is_exact_for_linear_fields(cloud, rng):
+    l0, x, y, nr, (off, idx, dist) = cloud
+    coef = 0.7 / l0**2  # any constant: it scales every coefficient
+    got = cs.linear_corrected_laplacian(x, y, off, idx, dist, 4.0 * l0, coef, nr)
+    _close(got, _gather(ref.linear_corrected_laplacian(x, y, 4.0 * l0, coef, nr), off, idx, nr))
+    linear = 0.3 + 1.7 * x - 2.3 * y
+    lap = cs.pair_operator(linear, got, off, idx, nr)
+    # Round-off of coef (~1e2) times sums of w (phi_j - phi_i) (~1e1): measured < 1e-11.
+    assert np.abs(lap).max() < 1e-9
+    # The standard Laplacian is not exact for it on this cloud (jitter 0.3 l0).
+    standard = np.where(dist[: off[nr]] < 4.0 * l0, coef * (4.0 * l0 / dist[: off[nr]] - 1.0), 0.0)
+    assert np.abs(cs.pair_operator(linear, standard, off, idx, nr)).max() > 1.0
+
+
 def test_pair_operator_equals_numpy(cloud, rng):
     l0, x, y, nr, (off, idx, dist) = cloud
     phi = rng.standard_normal(x.size)

@@ -110,11 +110,29 @@ def _conductive_source_on_the_onset_mode(n: int, **options) -> float:
     return float(np.sum(lap * phi) / np.sum(phi * phi) / e)
 
 
-def test_lsmps_laplacian_of_the_conductive_state_is_zero_on_displaced_particles():
-    """LSMPS is exact for linear fields: measured -1.3e-11 (N = 900), -6.7e-11 (3,600) on
+@pytest.mark.parametrize("laplacian", ["lsmps", "corrected"])
+def test_consistent_laplacians_of_the_conductive_state_are_zero_on_displaced_particles(
+    laplacian: str,
+):
+    """LSMPS and the linear-corrected Laplacian are exact for linear fields: measured
+    -1.3e-11 / -6.7e-11 (LSMPS) and -1.7e-12 / -9.7e-11 (corrected) at N = 900 / 3,600 on
     2026-12-18, round-off of a 1/l0^2 coefficient times e = 1e-3 l0."""
     for n in (900, 3600):
-        assert abs(_conductive_source_on_the_onset_mode(n, laplacian="lsmps")) < 1e-8
+        assert abs(_conductive_source_on_the_onset_mode(n, heat_laplacian=laplacian)) < 1e-8
+
+
+def test_the_corrected_laplacian_is_the_standard_one_on_the_lattice():
+    """Ghosts complete every neighbourhood point-symmetrically on the lattice, so b_i = 0 and
+    the linear correction vanishes: the two matrices agree to round-off (1e-12 relative)."""
+    from tests.verification.test_onset import linear_onset_scene
+
+    matrices = {}
+    for kind in ("standard", "corrected"):
+        stepper = prepare(linear_onset_scene(0.8), MPSOptions(particles=900, heat_laplacian=kind))
+        hood = stepper.find_neighbours(stepper.initial_state())
+        matrices[kind] = stepper._fluid_laplacian(hood, kind)[0]
+    difference = abs(matrices["corrected"] - matrices["standard"]).max()
+    assert difference <= 1e-12 * abs(matrices["standard"]).max()
 
 
 @pytest.mark.xfail(

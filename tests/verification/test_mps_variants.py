@@ -2,7 +2,7 @@
 
 Every variant is an option of the stepper (mps/options.py): ppe_source (density | hs |
 hs-ecs | mixed), gradient (min-reference | corrected | lsmps), laplacian (standard |
-lsmps), shifting (none | fickian). Fast tests: conduction decay for each Laplacian
+corrected | lsmps), shifting (none | fickian). Fast tests: conduction decay for each Laplacian
 (the only option a flow-free scene uses), hydrostatic rest for each flow option, and the
 options that do not apply leaving a result unchanged. Slow tests: hot_blob N = 2500 to
 t = 0.005 per variant, and the onset of convection.
@@ -158,7 +158,8 @@ def conduction_error(n: int, laplacian: str, diffusion: str, arrangement: str) -
 # Relative amplitude error at t = 0.02, N = 2500, measured 2026-12-14 (implicit steps of
 # 1e-4, the diagnostics interval; explicit 0.125 l0^2). The standard Laplacian for
 # comparison: lattice 1.64e-3 / 1.06e-3, jitter 1.31e-3 / 7.28e-4 (implicit / explicit):
-# the LSMPS Laplacian (quadratic fit at 4.0 l0) is not more accurate here, on either cloud.
+# the LSMPS Laplacian (quadratic fit at 4.0 l0) is not more accurate here, on either cloud;
+# the linear-corrected one is, on the jittered cloud.
 @pytest.mark.parametrize(
     "laplacian, arrangement, diffusion, measured",
     [
@@ -166,6 +167,9 @@ def conduction_error(n: int, laplacian: str, diffusion: str, arrangement: str) -
         ("lsmps", "lattice", "explicit", 1.479e-3),
         ("lsmps", "jitter", "implicit", 2.063e-3),
         ("lsmps", "jitter", "explicit", 1.483e-3),
+        # Measured 2026-12-18: on the lattice it is the standard Laplacian (b_i = 0).
+        ("corrected", "jitter", "implicit", 8.799e-4),
+        ("corrected", "jitter", "explicit", 2.970e-4),
     ],
 )
 def test_conduction_decay(laplacian, arrangement, diffusion, measured):

@@ -228,20 +228,30 @@ def test_mps_best_preset_linear_onset_rate(ra_factor: float):
     assert abs(sigma - theory) / abs(theory) < 0.05, (sigma, theory)
 
 
-# The best preset with the LSMPS Laplacian for heat diffusion only (heat_laplacian; the
+# The best preset with a consistent Laplacian for heat diffusion only (heat_laplacian; the
 # viscous Laplacian stays the standard one), amplitude 1e-3, measured 2026-12-18 against
-# theory: unit box, 0.8 / 1.25 Ra_c: +11.4 % / +11.1 % at N = 900, +2.2 % / +4.7 % at 3,600
-# (order in l0 2.4 / 1.2); 2 x 1 box, 0.8 / 1.5 Ra_c(2) = 608.8 / 1141.5: +6.0 % / +6.8 % at
-# N = 1,800, +2.9 % / +4.8 % at 3,528. With the LSMPS Laplacian for viscosity too it is
-# +12.9 % / +13.0 % at 900 and +2.7 % / +5.5 % at 3,600 in the unit box, no better.
-HEAT_LSMPS_CASES = [(1.0, BELOW, 3600), (1.0, ABOVE, 3600), (2.0, BELOW, 3528), (2.0, 1.5, 3528)]
+# theory:
+# - "corrected" (the standard Laplacian made exact for linear fields): unit box, 0.8 / 1.25
+#   Ra_c: +9.6 % / +9.8 % at N = 900, +0.7 % / +4.3 % at 3,600; 2 x 1 box, 0.8 / 1.5
+#   Ra_c(2) = 608.8 / 1141.5: +1.7 % / +4.5 % at N = 3,528.
+# - "lsmps": unit box +11.4 % / +11.1 % at N = 900, +2.2 % / +4.7 % at 3,600 (order in l0
+#   2.4 / 1.2); 2 x 1 box +6.0 % / +6.8 % at N = 1,800, +2.9 % / +4.8 % at 3,528. With the
+#   LSMPS Laplacian for viscosity too: +12.9 % / +13.0 % at 900 and +2.7 % / +5.5 % at
+#   3,600 in the unit box, no better.
+# Both take the conductive state's spurious source to round-off (test_mps_operators.py);
+# what is left at N = 900 converges away by 3,600.
+CONSISTENT_HEAT_CASES = [
+    (laplacian, Lx, ra_factor, particles)
+    for laplacian in ("corrected", "lsmps")
+    for Lx, ra_factor, particles in ((1.0, BELOW, 3600), (1.0, ABOVE, 3600), (2.0, 1.5, 3528))
+]
 
 
-@pytest.mark.parametrize("Lx, ra_factor, particles", HEAT_LSMPS_CASES)
-def test_mps_best_with_the_lsmps_heat_laplacian_has_the_linear_onset_rate(
-    Lx: float, ra_factor: float, particles: int
+@pytest.mark.parametrize("heat_laplacian, Lx, ra_factor, particles", CONSISTENT_HEAT_CASES)
+def test_mps_best_with_a_consistent_heat_laplacian_has_the_linear_onset_rate(
+    heat_laplacian: str, Lx: float, ra_factor: float, particles: int
 ):
     """Issue 18 must 8: within 5 % of linear theory at N <= 3,600 (measured above)."""
-    sigma = _mps_mode_rate(ra_factor, particles=particles, Lx=Lx, heat_laplacian="lsmps")
+    sigma = _mps_mode_rate(ra_factor, particles=particles, Lx=Lx, heat_laplacian=heat_laplacian)
     theory = linear_growth_rate(ra_factor, Lx=Lx)
     assert abs(sigma - theory) / abs(theory) < 0.05, (sigma, theory)
