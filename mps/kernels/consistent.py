@@ -67,6 +67,16 @@ def pair_operator(phi, coef, offsets, indices, n_rows):
     return out
 
 
+@nb.njit(cache=True)
+def _well_conditioned(mxx, mxy, myy):
+    """Whether the symmetric 2 x 2 moment matrix [[mxx, mxy], [mxy, myy]] has lambda_min /
+    lambda_max above CORRECTED_MIN_EIGEN_RATIO (see the module doc)."""
+    half_trace = 0.5 * (mxx + myy)
+    spread = np.sqrt(0.25 * (mxx - myy) ** 2 + mxy * mxy)
+    lam_max = half_trace + spread
+    return lam_max > 0.0 and half_trace - spread > CORRECTED_MIN_EIGEN_RATIO * lam_max
+
+
 @nb.njit(cache=True, parallel=PARALLEL)
 def corrected_gradient_coefficients(x, y, offsets, indices, distances, re, n0, n_rows):
     """Per-pair coefficients (cx, cy) of the corrected gradient, radius re (see module doc)."""
@@ -93,11 +103,7 @@ def corrected_gradient_coefficients(x, y, offsets, indices, distances, re, n0, n
                 mxx += f * ex * ex
                 mxy += f * ex * ey
                 myy += f * ey * ey
-        half_trace = 0.5 * (mxx + myy)
-        spread = np.sqrt(0.25 * (mxx - myy) ** 2 + mxy * mxy)
-        lam_max = half_trace + spread
-        lam_min = half_trace - spread
-        if lam_max > 0.0 and lam_min > CORRECTED_MIN_EIGEN_RATIO * lam_max:
+        if _well_conditioned(mxx, mxy, myy):
             det = mxx * myy - mxy * mxy
             ixx = myy / det
             ixy = -mxy / det
@@ -151,13 +157,9 @@ def linear_corrected_laplacian(x, y, offsets, indices, distances, re, coef, n_ro
                 mxx += w * ex * ex
                 mxy += w * ex * ey
                 myy += w * ey * ey
-        half_trace = 0.5 * (mxx + myy)
-        spread = np.sqrt(0.25 * (mxx - myy) ** 2 + mxy * mxy)
-        lam_max = half_trace + spread
-        lam_min = half_trace - spread
         # g = M^-1 b, so that a_k = coef w_k (1 - g . r_ij)
         gx = gy = 0.0
-        if lam_max > 0.0 and lam_min > CORRECTED_MIN_EIGEN_RATIO * lam_max:
+        if _well_conditioned(mxx, mxy, myy):
             det = mxx * myy - mxy * mxy
             gx = (myy * bx - mxy * by) / det
             gy = (mxx * by - mxy * bx) / det
