@@ -135,7 +135,11 @@ class MPSOptions:
     # spurious source: on the lattice displaced by e times the free-slip onset mode's flow,
     # +5.96 e / +10.3 e on the mode at N = 900 / 3,600 against its own diffusion -19.7 e
     # (tests/verification/test_mps_operators.py), and the best preset's mode grows below
-    # onset (tests/verification/test_onset.py). LSMPS is exact for linear fields.
+    # onset (tests/verification/test_onset.py). "corrected" and "lsmps" are exact for linear
+    # fields and bring that mode within 5 % of linear theory at N = 3,600; not in the best
+    # preset, since with Fickian shifting "corrected" raises hot_blob's error at N = 10,000
+    # and 40,000 (0.00263 / 0.00217 against 0.00200 / 0.00189, t = 0.005, measured
+    # 2026-12-18) and "lsmps" settles benard at N = 2,500 into two cells.
     heat_laplacian: str = "same"
     shifting: str = "none"
     # A of Lind et al. (2012): D = A l0 |u_i| dt.
