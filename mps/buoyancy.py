@@ -7,11 +7,17 @@ and their difference, the horizontal anomaly, drives it too; the hydrostatic par
 the mean carries (Pr Ra <T>(y), plus the compositional layering) need not be
 balanced by the particle pressure gradient, whose error on irregular particles
 is what lets a stratified fluid at rest start moving. "full" is the seed's form.
+"wall-reference" removes only a uniform part, Pr Ra T_w (`wall_reference_temperature`):
+a uniform force is the gradient of a linear pressure, so it too changes nothing but the
+pressure, and the load left is Pr Ra (T - T_w), half of it or less where the walls span
+the temperature range.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from mps.scene_model import Scene
 
 
 def horizontal_mean_profile(values: np.ndarray, y: np.ndarray, Ly: float, slabs: int) -> np.ndarray:
@@ -41,3 +47,10 @@ def horizontal_mean_profile(values: np.ndarray, y: np.ndarray, Ly: float, slabs:
 def horizontal_anomaly(values: np.ndarray, y: np.ndarray, Ly: float, slabs: int) -> np.ndarray:
     """`values` less their horizontal mean profile (`horizontal_mean_profile`)."""
     return values - horizontal_mean_profile(values, y, Ly, slabs)
+
+
+def wall_reference_temperature(scene: Scene) -> float:
+    """The mean of the fixed wall temperatures of `scene` (each wall once); 0 when no wall
+    has a fixed temperature, so that the buoyancy is the seed's."""
+    fixed = [float(w.temperature) for _, w in scene.walls if w.fixed_temperature]
+    return float(np.mean(fixed)) if fixed else 0.0

@@ -59,9 +59,12 @@ GRADIENTS = ("min-reference", "corrected", "lsmps")
 LAPLACIANS = ("standard", "corrected", "lsmps")
 SAME_LAPLACIAN = "same"  # heat_laplacian: the viscous one (option laplacian)
 SHIFTINGS = ("none", "fickian")  # particle shifting after the correction (Lind et al. 2012)
-# How buoyancy enters the momentum equation (mps.buoyancy): the seed's full Pr Ra (T - B C),
-# or its horizontal anomaly (less its horizontal mean at each height, a pure pressure term).
-BUOYANCY_FORMS = ("full", "horizontal-anomaly")
+# How buoyancy enters the momentum equation (mps.buoyancy): the seed's full Pr Ra (T - B C);
+# "wall-reference", Pr Ra (T - T_w - B C) with T_w the mean of the fixed wall temperatures (the
+# usual Boussinesq reference: a uniform force, so the same flow with a smaller hydrostatic load
+# on the pressure); or its horizontal anomaly (less its horizontal mean at each height, a pure
+# pressure term).
+BUOYANCY_FORMS = ("full", "wall-reference", "horizontal-anomaly")
 # How the density source's relaxation gamma follows the time step (mps.ppe_sources.rhs_density),
 # name -> the power k of gamma x min(1, dt / dt_ref)^k, dt_ref the step at
 # RELAXATION_REFERENCE_COURANT. per-step (k = 0), the seed's: each step removes gamma of the

@@ -42,7 +42,7 @@ import scipy.sparse as sp
 
 from mps import diagnostics as diag
 from mps import diffusion, shifting
-from mps.buoyancy import horizontal_anomaly
+from mps.buoyancy import horizontal_anomaly, wall_reference_temperature
 from mps.diffusion import (  # noqa: F401 (ImplicitSolveError, jacobi_bicgstab: used from here)
     IMPLICIT_EXTRAPOLATE,
     ImplicitSolveError,
@@ -125,6 +125,7 @@ class Stepper:
         self.scheme = scheme
         self.options = options
         self.timer = Timer()
+        self.wall_reference = wall_reference_temperature(system.scene)
         c = system.constants
         # The PPE matrix: -coef sum w(r)/r^power (p_j - p_i) within radius (see MATCHED_POWER).
         self.matrix_radius, self.matrix_coef, self.matrix_power = (
@@ -376,6 +377,8 @@ class Stepper:
             force = None
             if sc.buoyancy:
                 buoy = state.T if sc.thermal_buoyancy else np.zeros(nf)
+                if sc.thermal_buoyancy and self.options.buoyancy == "wall-reference":
+                    buoy = buoy - self.wall_reference
                 if sc.compositional_buoyancy:
                     buoy = buoy - sc.buoyancy_ratio * state.C
                 force = sc.Pr * sc.Ra * buoy

@@ -1,4 +1,4 @@
-"""The horizontal-anomaly buoyancy (mps.buoyancy): a pure pressure term less, and rest kept.
+"""The buoyancy forms (mps.buoyancy): a pure pressure term less, and rest kept.
 
 In a box with vertical side walls a force f(y) e_y is a gradient, so removing the horizontal
 mean of the buoyancy at each height changes the pressure only. These tests hold the
@@ -8,10 +8,10 @@ profile's exactness and what it buys: a stably stratified fluid at rest stays at
 import numpy as np
 import pytest
 
-from mps.buoyancy import horizontal_anomaly, horizontal_mean_profile
+from mps.buoyancy import horizontal_anomaly, horizontal_mean_profile, wall_reference_temperature
 from mps.options import MPSOptions
-from mps.run import run_mps
-from mps.scene import loads_scene
+from mps.run import SimulationBlowup, run_mps
+from mps.scene import load_scene, loads_scene
 from tests.analytic_scenes import scene_text
 
 
@@ -82,3 +82,50 @@ def test_the_stratified_fluid_at_rest_stays_at_rest(buoyancy, bound):
     peak = float(ds.max_speed.values.max())
     print(f"peak max speed {peak:.3g}, at the end {float(ds.max_speed.values[-1]):.3g}")
     assert peak < bound
+
+
+@pytest.mark.parametrize(
+    ("scene", "reference"),
+    [("hot_blob", 0.0), ("benard", 0.5), ("heavy_layer", 0.5), ("rayleigh_taylor", 0.0)],
+)
+def test_the_wall_reference_is_the_mean_of_the_fixed_wall_temperatures(scene, reference):
+    # hot_blob: four walls at 0; benard and heavy_layer: 1 below, 0 above, insulated sides;
+    # rayleigh_taylor has no fixed temperature, so its buoyancy stays the seed's.
+    assert wall_reference_temperature(load_scene(scene)) == reference
+
+
+def test_with_every_wall_at_zero_the_wall_reference_is_the_seeds_buoyancy_to_the_bit():
+    """hot_blob's walls are all at T = 0, so the seed's problem 3.1 is unchanged by it."""
+    scene = load_scene("hot_blob")
+    runs = [
+        run_mps(
+            scene,
+            MPSOptions.from_dict({"particles": 625, "buoyancy": form, "max_steps": 8}),
+            progress=False,
+        )
+        for form in ("full", "wall-reference")
+    ]
+    for name in ("T", "x", "y", "u", "v", "p"):
+        np.testing.assert_array_equal(runs[0][name].values, runs[1][name].values)
+
+
+def test_the_seeds_method_at_rest_keeps_its_particles_with_the_wall_reference():
+    """The cause of the seed's blow-up at rest: the hydrostatic load Pr Ra T, up to 1e5 on
+    T = y, carried by its inexact (min-reference) pressure gradient. Its full buoyancy stops
+    the run (from the jittered lattice its time step collapses at step 46, t = 0.0075; from
+    the lattice a particle leaves through the top wall at step 16). Referred to the walls' mean
+    temperature, the same flow under Boussinesq with half the load, it runs to t = 0.06.
+    Measured 2026-12-18 (N = 2,500, jittered lattice 0.1 l0, seed's method): peak max speed
+    6.92 at t = 0.001, 3.91 at t = 0.06 (from the lattice: 15.5 at t = 0.054, 3.75 at the end;
+    the best preset's horizontal anomaly: 1.06). Bound 1.3 x measured."""
+    scene = loads_scene(HYDROSTATIC_LONG)
+    options = {"method": "seed", "particles": 2500, "arrangement": "jitter"}
+    with pytest.raises(SimulationBlowup, match="time step collapsed"):
+        run_mps(scene, MPSOptions.from_dict({**options, "buoyancy": "full"}), progress=False)
+    ds = run_mps(
+        scene, MPSOptions.from_dict({**options, "buoyancy": "wall-reference"}), progress=False
+    )
+    assert ds.attrs["stop_reason"] == "end_time"
+    peak = float(ds.max_speed.values.max())
+    print(f"peak max speed {peak:.3g}, at the end {float(ds.max_speed.values[-1]):.3g}")
+    assert peak < 1.3 * 6.92
