@@ -129,3 +129,33 @@ def test_the_seeds_method_at_rest_keeps_its_particles_with_the_wall_reference():
     peak = float(ds.max_speed.values.max())
     print(f"peak max speed {peak:.3g}, at the end {float(ds.max_speed.values[-1]):.3g}")
     assert peak < 1.3 * 6.92
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("method", "buoyancy", "particles", "arrangement", "bound"),
+    [
+        # Measured 2026-12-18 on the loaded 2-core machine (issue 18 must 7), t = 0.06, peak
+        # max speed: the best preset 1.06 / 0.563 / 0.191 at N = 2,500 / 10,000 / 40,000
+        # (jittered lattice; 0.047 / 0.016 / 0.0089 at the end; 129 s and 852 s for the last
+        # two); the seed's method with the wall reference 6.69 (10,000) and 4.19 (40,000,
+        # at t = 0.058; 790 s) from the lattice, where its full buoyancy loses particle 8830
+        # through the left wall at step 260 (N = 10,000). Bounds 1.3 x measured.
+        ("best", "horizontal-anomaly", 10000, "jitter", 1.3 * 0.563),
+        ("best", "horizontal-anomaly", 40000, "jitter", 1.3 * 0.191),
+        ("seed", "wall-reference", 10000, "lattice", 1.3 * 6.69),
+        ("seed", "wall-reference", 40000, "lattice", 1.3 * 4.19),
+    ],
+)
+def test_at_rest_to_t_0p06_at_larger_counts(method, buoyancy, particles, arrangement, bound):
+    options = MPSOptions.from_dict(
+        {
+            "method": method,
+            "buoyancy": buoyancy,
+            "particles": particles,
+            "arrangement": arrangement,
+        }
+    )
+    ds = run_mps(loads_scene(HYDROSTATIC_LONG), options, progress=False)
+    assert ds.attrs["stop_reason"] == "end_time"
+    assert float(ds.max_speed.values.max()) < bound
