@@ -55,8 +55,11 @@ PPE_SOURCES: dict[str, str] = {
 GRADIENTS = ("min-reference", "corrected", "lsmps")
 # Laplacian of viscosity and heat diffusion (the pressure matrix stays the standard one).
 # "corrected": the standard one less the term it gives a linear field on displaced particles
-# (mps.kernels.consistent.linear_corrected_laplacian); "lsmps": exact for quadratics.
-LAPLACIANS = ("standard", "corrected", "lsmps")
+# (mps.kernels.consistent.linear_corrected_laplacian); "normalised": the standard one with
+# each pair's own second moment in place of the lattice's lambda n0, which is off by about
+# +0.9 % on shifted particles at every N (mps.kernels.consistent.locally_normalised_laplacian);
+# "lsmps": exact for quadratics.
+LAPLACIANS = ("standard", "corrected", "normalised", "lsmps")
 SAME_LAPLACIAN = "same"  # heat_laplacian: the viscous one (option laplacian)
 SHIFTINGS = ("none", "fickian")  # particle shifting after the correction (Lind et al. 2012)
 # How buoyancy enters the momentum equation (mps.buoyancy): the seed's full Pr Ra (T - B C);

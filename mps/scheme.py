@@ -29,8 +29,8 @@ class Scheme:
     diffusion: str  # implicit | explicit
     ppe_source: str
     gradient: str  # pressure gradient: min-reference | corrected | lsmps
-    laplacian: str  # viscosity: standard | lsmps
-    heat_laplacian: str  # heat diffusion: standard | lsmps
+    laplacian: str  # viscosity: one of mps.options.LAPLACIANS
+    heat_laplacian: str  # heat diffusion: one of mps.options.LAPLACIANS
     shifting: str  # none | fickian
     Ra: float
     Pr: float

@@ -115,7 +115,8 @@ class Neighbourhood:
     # Per Laplacian (mps.options.LAPLACIANS): fluid rows x all particles at r^n ([L_ff | L_fg])
     # and the position of each row's diagonal in its data.
     laplacians: dict[str, tuple[sp.csr_matrix, np.ndarray]] = field(default_factory=dict)
-    # Per pair Laplacian ("lsmps", "corrected"): per-pair coefficients over fluid rows at r^n.
+    # Per pair Laplacian ("lsmps", "corrected", "normalised"): per-pair coefficients over
+    # fluid rows at r^n.
     pair_laplacians: dict[str, np.ndarray] = field(default_factory=dict)
 
 
@@ -238,8 +239,9 @@ class Stepper:
     def _pair_laplacian(self, hood: Neighbourhood, kind: str, state_x, state_y) -> np.ndarray:
         """Per-pair coefficients of Laplacian `kind` over fluid rows at r^n, radius
         r_e(Laplacian), computed once per neighbourhood: "lsmps" (the quadratic fit needs the
-        larger neighbourhood) or "corrected" (the standard one made exact for linear fields,
-        mps.kernels.consistent.linear_corrected_laplacian)."""
+        larger neighbourhood), "corrected" (the standard one made exact for linear fields,
+        mps.kernels.consistent.linear_corrected_laplacian) or "normalised" (the standard one
+        with each pair's own second moment, locally_normalised_laplacian)."""
         if kind not in hood.pair_laplacians:
             s = self.system
             c = s.constants
@@ -247,6 +249,8 @@ class Stepper:
             with self.timer.phase("assembly"):
                 if kind == "lsmps":
                     coef = cons.lsmps_coefficients(*args, s.l0, s.n_fluid)[2]
+                elif kind == "normalised":
+                    coef = cons.locally_normalised_laplacian(*args, c.laplacian_coef, s.n_fluid)
                 else:
                     coef = cons.linear_corrected_laplacian(*args, c.laplacian_coef, s.n_fluid)
                 hood.pair_laplacians[kind] = coef

@@ -65,6 +65,19 @@ def linear_corrected_laplacian(
     return out
 
 
+def locally_normalised_laplacian(
+    x: np.ndarray, y: np.ndarray, re: float, coef: float, n_rows: int
+) -> np.ndarray:
+    """Dense coefficients 2 d w_ij / ((S_i + S_j) / 2), S_i = sum_j w_ij r_ij^2 over row i
+    (a column beyond the rows, a ghost, takes the lattice's 2 d / coef)."""
+    _, _, r, w = _rows(x, y, re, n_rows)
+    w = np.where((r > 0.0) & (r < re), w, 0.0)
+    second = (w * np.where(w > 0.0, r * r, 0.0)).sum(axis=1)
+    columns = np.full(x.size, 4.0 / coef)
+    columns[:n_rows] = second
+    return 8.0 * w / (second[:, None] + columns[None, :])
+
+
 def lsmps(
     x: np.ndarray, y: np.ndarray, re: float, scale: float, n_rows: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

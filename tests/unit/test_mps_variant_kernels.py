@@ -89,6 +89,30 @@ def test_linear_corrected_laplacian_equals_numpy_and_is_exact_for_linear_fields(
     assert np.abs(cs.pair_operator(linear, standard, off, idx, nr)).max() > 1.0
 
 
+def test_locally_normalised_laplacian_equals_numpy_and_halves_the_second_moment_error(cloud):
+    l0, x, y, nr, (off, idx, dist) = cloud
+    re = 4.0 * l0
+    # The lattice's 2 d / (lambda n0) at this radius (what the ghosts' rows take).
+    g = np.arange(-5, 6) * l0
+    r = np.hypot(*np.meshgrid(g, g)).ravel()
+    r = r[(r > 0) & (r < re)]
+    coef = 4.0 / np.sum((re / r - 1.0) * r * r)
+    got = cs.locally_normalised_laplacian(x, y, off, idx, dist, re, coef, nr)
+    _close(got, _gather(ref.locally_normalised_laplacian(x, y, re, coef, nr), off, idx, nr))
+    # The second moment each row gives, sum_k a_k |r_ij|^2, is what scales its diffusion
+    # (it is 2 d = 4 for the exact operator): the standard Laplacian's is coef S_i, off by
+    # S_i / (lambda n0) - 1 on this cloud (jitter 0.3 l0); the pair mean leaves only the
+    # spread of S between neighbours.
+    r_k = dist[: off[nr]]
+    standard = np.where(r_k < re, coef * (re / r_k - 1.0), 0.0)
+    rows = np.repeat(np.arange(nr), np.diff(off[: nr + 1]))
+    moment_normalised = np.bincount(rows, got * r_k**2, nr) - 4.0
+    moment_standard = np.bincount(rows, standard * r_k**2, nr) - 4.0
+    rms = lambda a: float(np.sqrt(np.mean(a * a)))  # noqa: E731
+    # Measured 0.0418 against 0.0809 (2026-12-18).
+    assert rms(moment_normalised) < 0.6 * rms(moment_standard)
+
+
 def test_pair_operator_equals_numpy(cloud, rng):
     l0, x, y, nr, (off, idx, dist) = cloud
     phi = rng.standard_normal(x.size)

@@ -121,17 +121,19 @@ def test_consistent_laplacians_of_the_conductive_state_are_zero_on_displaced_par
         assert abs(_conductive_source_on_the_onset_mode(n, heat_laplacian=laplacian)) < 1e-8
 
 
-def test_the_corrected_laplacian_is_the_standard_one_on_the_lattice():
+@pytest.mark.parametrize("kind", ["corrected", "normalised"])
+def test_the_corrected_and_normalised_laplacians_are_the_standard_one_on_the_lattice(kind):
     """Ghosts complete every neighbourhood point-symmetrically on the lattice, so b_i = 0 and
-    the linear correction vanishes: the two matrices agree to round-off (1e-12 relative)."""
+    the linear correction vanishes, and every row's second moment S_i is the lattice's
+    lambda n0: each matrix agrees with the standard one to round-off (1e-12 relative)."""
     from tests.verification.test_onset import linear_onset_scene
 
     matrices = {}
-    for kind in ("standard", "corrected"):
-        stepper = prepare(linear_onset_scene(0.8), MPSOptions(particles=900, heat_laplacian=kind))
+    for name in ("standard", kind):
+        stepper = prepare(linear_onset_scene(0.8), MPSOptions(particles=900, heat_laplacian=name))
         hood = stepper.find_neighbours(stepper.initial_state())
-        matrices[kind] = stepper._fluid_laplacian(hood, kind)[0]
-    difference = abs(matrices["corrected"] - matrices["standard"]).max()
+        matrices[name] = stepper._fluid_laplacian(hood, name)[0]
+    difference = abs(matrices[kind] - matrices["standard"]).max()
     assert difference <= 1e-12 * abs(matrices["standard"]).max()
 
 
