@@ -58,8 +58,9 @@ GRADIENTS = ("min-reference", "corrected", "lsmps")
 # (mps.kernels.consistent.linear_corrected_laplacian); "normalised": the standard one with
 # each pair's own second moment in place of the lattice's lambda n0, which is off by about
 # +0.9 % on shifted particles at every N (mps.kernels.consistent.locally_normalised_laplacian);
-# "lsmps": exact for quadratics.
-LAPLACIANS = ("standard", "corrected", "normalised", "lsmps")
+# "corrected-normalised": "corrected" with each row's own second moment, exact for linear
+# fields and for |r|^2; "lsmps": exact for quadratics.
+LAPLACIANS = ("standard", "corrected", "normalised", "corrected-normalised", "lsmps")
 SAME_LAPLACIAN = "same"  # heat_laplacian: the viscous one (option laplacian)
 SHIFTINGS = ("none", "fickian")  # particle shifting after the correction (Lind et al. 2012)
 # How buoyancy enters the momentum equation (mps.buoyancy): the seed's full Pr Ra (T - B C);

@@ -252,7 +252,9 @@ class Stepper:
                 elif kind == "normalised":
                     coef = cons.locally_normalised_laplacian(*args, c.laplacian_coef, s.n_fluid)
                 else:
-                    coef = cons.linear_corrected_laplacian(*args, c.laplacian_coef, s.n_fluid)
+                    coef = cons.linear_corrected_laplacian(
+                        *args, c.laplacian_coef, s.n_fluid, kind == "corrected-normalised"
+                    )
                 hood.pair_laplacians[kind] = coef
         return hood.pair_laplacians[kind]
 

@@ -128,7 +128,7 @@ def corrected_gradient_coefficients(x, y, offsets, indices, distances, re, n0, n
 
 
 @nb.njit(cache=True, parallel=PARALLEL)
-def linear_corrected_laplacian(x, y, offsets, indices, distances, re, coef, n_rows):
+def linear_corrected_laplacian(x, y, offsets, indices, distances, re, coef, n_rows, normalise):
     """Per-pair coefficients of the standard Laplacian made exact for linear fields.
 
     a_k = coef w_k (1 - b_i^T M_i^-1 r_ij), b_i = sum w r_ij, M_i = sum w r_ij (x) r_ij:
@@ -137,6 +137,11 @@ def linear_corrected_laplacian(x, y, offsets, indices, distances, re, coef, n_ro
     g. Where the pairs are point-symmetric about i (a full lattice, ghosts included)
     b_i = 0 and it is the standard Laplacian. A row whose M_i has lambda_min / lambda_max
     below CORRECTED_MIN_EIGEN_RATIO keeps the standard coefficients.
+
+    `normalise`: divide each row by its own second moment, a_k = 2 d w_k (1 - g . r_ij) / S'_i
+    with S'_i = sum_k w_k (1 - g . r_ij) |r_ij|^2, in place of coef = 2 d / (lambda n0), so
+    that the row is exact for |r|^2 too (the standard normalisation is off by about +0.9 %
+    on shifted particles at every N; see locally_normalised_laplacian).
     """
     total = offsets[n_rows]
     out = np.empty(total, dtype=np.float64)
@@ -163,12 +168,23 @@ def linear_corrected_laplacian(x, y, offsets, indices, distances, re, coef, n_ro
             det = mxx * myy - mxy * mxy
             gx = (myy * bx - mxy * by) / det
             gy = (mxx * by - mxy * bx) / det
+        scale = coef
+        if normalise:
+            second = 0.0
+            for k in range(a, b):
+                r = distances[k]
+                if r < re:
+                    j = indices[k]
+                    f = 1.0 - gx * (x[j] - x[i]) - gy * (y[j] - y[i])
+                    second += (re / r - 1.0) * f * r * r
+            if second > 0.0:
+                scale = 4.0 / second  # 2 d, d = 2
         for k in range(a, b):
             r = distances[k]
             if r < re:
                 j = indices[k]
                 w = re / r - 1.0
-                out[k] = coef * w * (1.0 - gx * (x[j] - x[i]) - gy * (y[j] - y[i]))
+                out[k] = scale * w * (1.0 - gx * (x[j] - x[i]) - gy * (y[j] - y[i]))
             else:
                 out[k] = 0.0
     return out

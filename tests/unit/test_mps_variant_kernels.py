@@ -78,7 +78,7 @@ def test_lsmps_equals_numpy(cloud, re, scale):
 def test_linear_corrected_laplacian_equals_numpy_and_is_exact_for_linear_fields(cloud, rng):
     l0, x, y, nr, (off, idx, dist) = cloud
     coef = 0.7 / l0**2  # any constant: it scales every coefficient
-    got = cs.linear_corrected_laplacian(x, y, off, idx, dist, 4.0 * l0, coef, nr)
+    got = cs.linear_corrected_laplacian(x, y, off, idx, dist, 4.0 * l0, coef, nr, False)
     _close(got, _gather(ref.linear_corrected_laplacian(x, y, 4.0 * l0, coef, nr), off, idx, nr))
     linear = 0.3 + 1.7 * x - 2.3 * y
     lap = cs.pair_operator(linear, got, off, idx, nr)
@@ -111,6 +111,26 @@ def test_locally_normalised_laplacian_equals_numpy_and_halves_the_second_moment_
     rms = lambda a: float(np.sqrt(np.mean(a * a)))  # noqa: E731
     # Measured 0.0418 against 0.0809 (2026-12-18).
     assert rms(moment_normalised) < 0.6 * rms(moment_standard)
+
+
+def test_normalised_corrected_laplacian_is_exact_for_linear_fields_and_r_squared(cloud):
+    l0, x, y, nr, (off, idx, dist) = cloud
+    got = cs.linear_corrected_laplacian(x, y, off, idx, dist, 4.0 * l0, 1.0, nr, True)
+    linear = 0.3 + 1.7 * x - 2.3 * y
+    # Round-off of 1/l0^2 coefficients (~1e2) times sums of w (phi_j - phi_i) (~1e1).
+    assert np.abs(cs.pair_operator(linear, got, off, idx, nr)).max() < 1e-9
+    quadratic = (x - 0.5) ** 2 + (y - 0.5) ** 2  # lap = 2 d = 4 in every row
+    assert np.abs(cs.pair_operator(quadratic, got, off, idx, nr) - 4.0).max() < 1e-9
+    # The unnormalised one keeps its lattice normalisation's error on this cloud.
+    plain = cs.linear_corrected_laplacian(x, y, off, idx, dist, 4.0 * l0, 1.0, nr, False)
+    scaled = (
+        plain
+        * 4.0
+        / np.bincount(
+            np.repeat(np.arange(nr), np.diff(off[: nr + 1])), plain * dist[: off[nr]] ** 2, nr
+        ).repeat(np.diff(off[: nr + 1]))
+    )
+    np.testing.assert_allclose(got, scaled, rtol=1e-12, atol=1e-12 * np.abs(got).max())
 
 
 def test_pair_operator_equals_numpy(cloud, rng):

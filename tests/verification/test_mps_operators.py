@@ -121,7 +121,7 @@ def test_consistent_laplacians_of_the_conductive_state_are_zero_on_displaced_par
         assert abs(_conductive_source_on_the_onset_mode(n, heat_laplacian=laplacian)) < 1e-8
 
 
-@pytest.mark.parametrize("kind", ["corrected", "normalised"])
+@pytest.mark.parametrize("kind", ["corrected", "normalised", "corrected-normalised"])
 def test_the_corrected_and_normalised_laplacians_are_the_standard_one_on_the_lattice(kind):
     """Ghosts complete every neighbourhood point-symmetrically on the lattice, so b_i = 0 and
     the linear correction vanishes, and every row's second moment S_i is the lattice's
