@@ -151,3 +151,48 @@ def test_standard_laplacian_source_on_the_onset_mode_is_small():
         source = _conductive_source_on_the_onset_mode(n)
         print(f"N = {n}: source on the mode {source:+.3f} per unit displacement")
         assert abs(source) < 0.1 * MODE_DIFFUSION
+
+
+def test_on_shifted_particles_the_lattice_normalisation_is_off_and_the_pair_one_is_not():
+    """The standard Laplacian divides every row by the lattice's lambda n0. The particles a
+    shifted run leaves have a larger second moment S_i = sum w r^2: measured 2026-12-18 on
+    hot_blob at t = 0.005 (best preset, jittered lattice, interior fluid rows) +1.03 % at
+    N = 2,500, +0.97 % at 10,000 and +0.86 % at 40,000, so viscosity and heat diffusion are
+    about 1 % too strong at every N (the error of the best preset at N = 40,000 is then
+    1.88e-3 at the particles, against 8.8e-4 with laplacian = normalised). Here: N = 2,500,
+    the standard rows' mean second moment over 2 d must be above 1.005, the normalised
+    rows' within 0.1 % of 1 (measured 1.0103 and the pair mean's residual below it)."""
+    from mps.io import KIND_FLUID
+    from mps.kernels import consistent as cons
+    from mps.kernels.neighbours import CellGrid, neighbour_lists
+    from mps.run import run_mps
+    from mps.scene import load_scene
+
+    options = MPSOptions.from_dict({"method": "best", "particles": 2500, "arrangement": "jitter"})
+    ds = run_mps(load_scene("hot_blob"), options, progress=False)
+    l0, re = float(ds.attrs["mps_l0"]), 4.0 * float(ds.attrs["mps_l0"])
+    kind = ds["kind"].values
+    x, y = ds["x"].values[-1], ds["y"].values[-1]
+    order = np.argsort(kind != KIND_FLUID, kind="stable")  # fluid rows first
+    x, y = x[order], y[order]
+    fluid = kind[order] == KIND_FLUID
+    rows = int(fluid.sum())
+    grid = CellGrid.covering(x.min() - re, y.min() - re, x.max() + re, y.max() + re, re)
+    off, idx, dist = neighbour_lists(x, y, re, grid)
+    g = np.arange(-5, 6) * l0
+    r = np.hypot(*np.meshgrid(g, g)).ravel()
+    r = r[(r > 0) & (r < re)]
+    coef = 4.0 / np.sum((re / r - 1.0) * r * r)  # 2 d / (lambda n0) of the lattice
+    r_k = dist[: off[rows]]
+    row = np.repeat(np.arange(rows), np.diff(off[: rows + 1]))
+    interior = (x[:rows] > 6 * l0) & (x[:rows] < 1 - 6 * l0)
+    interior &= (y[:rows] > 6 * l0) & (y[:rows] < 1 - 6 * l0)
+    standard = np.where(r_k < re, coef * (re / r_k - 1.0), 0.0)
+    normalised = cons.locally_normalised_laplacian(x, y, off, idx, dist, re, coef, rows)
+    moment = {
+        name: np.bincount(row, a * r_k**2, rows)[interior] / 4.0
+        for name, a in (("standard", standard), ("normalised", normalised))
+    }
+    print({name: round(float(m.mean()), 5) for name, m in moment.items()})
+    assert moment["standard"].mean() > 1.005
+    assert abs(moment["normalised"].mean() - 1.0) < 1e-3
