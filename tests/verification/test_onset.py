@@ -255,3 +255,20 @@ def test_mps_best_with_a_consistent_heat_laplacian_has_the_linear_onset_rate(
     sigma = _mps_mode_rate(ra_factor, particles=particles, Lx=Lx, heat_laplacian=heat_laplacian)
     theory = linear_growth_rate(ra_factor, Lx=Lx)
     assert abs(sigma - theory) / abs(theory) < 0.05, (sigma, theory)
+
+
+# The best preset with laplacian = corrected-normalised for viscosity and heat (the linear-
+# corrected Laplacian with each row's own second moment), amplitude 1e-3, measured
+# 2026-12-18: unit box 0.8 / 1.25 Ra_c +10.0 % / +10.4 % at N = 900 and +1.0 % / +4.9 % at
+# 3,600 (order in l0 3.3 / 1.1); 2 x 1 box 0.8 / 1.5 Ra_c(2) +1.9 % / +4.7 % at 3,528.
+CORRECTED_NORMALISED_CASES = [(1.0, BELOW, 3600), (1.0, ABOVE, 3600), (2.0, 1.5, 3528)]
+
+
+@pytest.mark.parametrize("Lx, ra_factor, particles", CORRECTED_NORMALISED_CASES)
+def test_mps_best_with_the_corrected_normalised_laplacian_has_the_linear_onset_rate(
+    Lx: float, ra_factor: float, particles: int
+):
+    """Issue 18 must 8 with the candidate for the best preset's Laplacian: within 5 %."""
+    sigma = _mps_mode_rate(ra_factor, particles=particles, Lx=Lx, laplacian="corrected-normalised")
+    theory = linear_growth_rate(ra_factor, Lx=Lx)
+    assert abs(sigma - theory) / abs(theory) < 0.05, (sigma, theory)
