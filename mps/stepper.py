@@ -115,8 +115,8 @@ class Neighbourhood:
     # Per Laplacian (mps.options.LAPLACIANS): fluid rows x all particles at r^n ([L_ff | L_fg])
     # and the position of each row's diagonal in its data.
     laplacians: dict[str, tuple[sp.csr_matrix, np.ndarray]] = field(default_factory=dict)
-    # Per pair Laplacian ("lsmps", "corrected", "normalised"): per-pair coefficients over
-    # fluid rows at r^n.
+    # Per pair Laplacian (every one of mps.options.LAPLACIANS but "standard"): per-pair
+    # coefficients over fluid rows at r^n.
     pair_laplacians: dict[str, np.ndarray] = field(default_factory=dict)
 
 
@@ -240,8 +240,9 @@ class Stepper:
         """Per-pair coefficients of Laplacian `kind` over fluid rows at r^n, radius
         r_e(Laplacian), computed once per neighbourhood: "lsmps" (the quadratic fit needs the
         larger neighbourhood), "corrected" (the standard one made exact for linear fields,
-        mps.kernels.consistent.linear_corrected_laplacian) or "normalised" (the standard one
-        with each pair's own second moment, locally_normalised_laplacian)."""
+        mps.kernels.consistent.linear_corrected_laplacian, also with each row's own second
+        moment: "corrected-normalised") or "normalised" (the standard one with each pair's own
+        second moment, locally_normalised_laplacian)."""
         if kind not in hood.pair_laplacians:
             s = self.system
             c = s.constants

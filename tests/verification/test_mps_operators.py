@@ -179,10 +179,8 @@ def test_on_shifted_particles_the_lattice_normalisation_is_off_and_the_pair_one_
     rows = int(fluid.sum())
     grid = CellGrid.covering(x.min() - re, y.min() - re, x.max() + re, y.max() + re, re)
     off, idx, dist = neighbour_lists(x, y, re, grid)
-    g = np.arange(-5, 6) * l0
-    r = np.hypot(*np.meshgrid(g, g)).ravel()
-    r = r[(r > 0) & (r < re)]
-    coef = 4.0 / np.sum((re / r - 1.0) * r * r)  # 2 d / (lambda n0) of the lattice
+    # 2 d / (lambda n0), the lattice's constants as the run recorded them.
+    coef = 4.0 / (float(ds.attrs["mps_lambda"]) * float(ds.attrs["mps_n0_laplacian"]))
     r_k = dist[: off[rows]]
     row = np.repeat(np.arange(rows), np.diff(off[: rows + 1]))
     interior = (x[:rows] > 6 * l0) & (x[:rows] < 1 - 6 * l0)
