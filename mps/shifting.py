@@ -49,8 +49,7 @@ def shift(stepper: Stepper, new: State, hood: Neighbourhood, dt: float) -> None:
     )
 
     def taylor(field_all: np.ndarray) -> np.ndarray:
-        gx = cons.pair_operator(field_all, cx, hood.offsets, hood.indices, nf)
-        gy = cons.pair_operator(field_all, cy, hood.offsets, hood.indices, nf)
+        gx, gy = cons.pair_gradient(field_all, cx, cy, hood.offsets, hood.indices, nf)
         return dx * gx + dy * gy
 
     u_all, v_all = _velocities_everywhere(stepper, hood, new.u, new.v)

@@ -539,10 +539,7 @@ class Stepper:
             cx, cy, _ = cons.lsmps_coefficients(
                 x, y, hood.offsets, hood.indices, dist, c.re_gradient, s.l0, nf
             )
-        return (
-            cons.pair_operator(p, cx, hood.offsets, hood.indices, nf),
-            cons.pair_operator(p, cy, hood.offsets, hood.indices, nf),
-        )
+        return cons.pair_gradient(p, cx, cy, hood.offsets, hood.indices, nf)
 
     def _hs_rate(self, hood, x, y, dist, u, v) -> np.ndarray:
         """Dn/Dt over the pressure rows (mps.ppe_sources.hs_rate)."""

@@ -67,6 +67,27 @@ def pair_operator(phi, coef, offsets, indices, n_rows):
     return out
 
 
+@nb.njit(cache=True, parallel=PARALLEL)
+def pair_gradient(phi, cx, cy, offsets, indices, n_rows):
+    """pair_operator of phi with cx and with cy in one pass over the pairs: the two sums of
+    each row are accumulated in pair_operator's order, so (gx, gy) equal its two calls bit
+    for bit, with the neighbour list and phi read once instead of twice (the pressure
+    gradient and each field's shifting correction take both components)."""
+    gx = np.empty(n_rows, dtype=np.float64)
+    gy = np.empty(n_rows, dtype=np.float64)
+    for i in nb.prange(n_rows):
+        sx = 0.0
+        sy = 0.0
+        pi = phi[i]
+        for k in range(offsets[i], offsets[i + 1]):
+            d = phi[indices[k]] - pi
+            sx += cx[k] * d
+            sy += cy[k] * d
+        gx[i] = sx
+        gy[i] = sy
+    return gx, gy
+
+
 @nb.njit(cache=True)
 def _well_conditioned(mxx, mxy, myy):
     """Whether the symmetric 2 x 2 moment matrix [[mxx, mxy], [mxy, myy]] has lambda_min /

@@ -141,6 +141,17 @@ def test_pair_operator_equals_numpy(cloud, rng):
     _close(cs.pair_operator(phi, cl, off, idx, nr), ref.apply(dense, phi))
 
 
+def test_pair_gradient_is_the_two_pair_operators_bit_for_bit(cloud, rng):
+    """The fused gradient kernel (the pressure gradient and the shifting correction) sums
+    each component in pair_operator's order, so the run is unchanged by the fusion."""
+    l0, x, y, nr, (off, idx, dist) = cloud
+    phi = rng.standard_normal(x.size)
+    cx, cy = cs.corrected_gradient_coefficients(x, y, off, idx, dist, 2.1 * l0, N0_GRADIENT, nr)
+    gx, gy = cs.pair_gradient(phi, cx, cy, off, idx, nr)
+    assert np.array_equal(gx, cs.pair_operator(phi, cx, off, idx, nr))
+    assert np.array_equal(gy, cs.pair_operator(phi, cy, off, idx, nr))
+
+
 def test_degenerate_rows_fall_back_to_standard_coefficients():
     """Row 0 has three collinear neighbours (moment matrices singular); row 1 has none."""
     l0 = 0.1
