@@ -44,12 +44,13 @@ def shift(stepper: Stepper, new: State, hood: Neighbourhood, dt: float) -> None:
         nf,
         SHIFT_MAX_FRACTION,
     )
+    off, idx, near = ops.pairs_within(hood.offsets, hood.indices, dist, c.re_gradient, nf)
     cx, cy = cons.corrected_gradient_coefficients(
-        new.x, new.y, hood.offsets, hood.indices, dist, c.re_gradient, c.n0_gradient, nf
+        new.x, new.y, off, idx, near, c.re_gradient, c.n0_gradient, nf
     )
 
     def taylor(field_all: np.ndarray) -> np.ndarray:
-        gx, gy = cons.pair_gradient(field_all, cx, cy, hood.offsets, hood.indices, nf)
+        gx, gy = cons.pair_gradient(field_all, cx, cy, off, idx, nf)
         return dx * gx + dy * gy
 
     u_all, v_all = _velocities_everywhere(stepper, hood, new.u, new.v)

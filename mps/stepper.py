@@ -532,13 +532,14 @@ class Stepper:
         # the force repulsive but is an artificial stabilisation term, and with corrected
         # operators that stabilisation error dominates the total (Duan et al. 2019).
         if method == "corrected":
+            off, idx, near = ops.pairs_within(hood.offsets, hood.indices, dist, c.re_gradient, nf)
             cx, cy = cons.corrected_gradient_coefficients(
-                x, y, hood.offsets, hood.indices, dist, c.re_gradient, c.n0_gradient, nf
+                x, y, off, idx, near, c.re_gradient, c.n0_gradient, nf
             )
-        else:
-            cx, cy, _ = cons.lsmps_coefficients(
-                x, y, hood.offsets, hood.indices, dist, c.re_gradient, s.l0, nf
-            )
+            return cons.pair_gradient(p, cx, cy, off, idx, nf)
+        cx, cy, _ = cons.lsmps_coefficients(
+            x, y, hood.offsets, hood.indices, dist, c.re_gradient, s.l0, nf
+        )
         return cons.pair_gradient(p, cx, cy, hood.offsets, hood.indices, nf)
 
     def _hs_rate(self, hood, x, y, dist, u, v) -> np.ndarray:

@@ -41,6 +41,31 @@ def pair_distances(x, y, offsets, indices, n_rows):
     return out
 
 
+@nb.njit(cache=True)
+def pairs_within(offsets, indices, distances, radius, n_rows):
+    """The listed pairs of rows 0..n_rows-1 closer than `radius`, in their listed order, as
+    (offsets, indices, distances). The step's lists reach the Laplacian's r_e = 4.0 l0, so a
+    gradient at r_e = 2.1 l0 has nonzero coefficients on about a quarter of them; on the
+    sub-list its sums skip only zero terms and so are the same to the bit."""
+    counts = np.zeros(n_rows + 1, dtype=offsets.dtype)
+    for i in range(n_rows):
+        c = 0
+        for k in range(offsets[i], offsets[i + 1]):
+            if distances[k] < radius:
+                c += 1
+        counts[i + 1] = counts[i] + c
+    sub_indices = np.empty(counts[n_rows], dtype=indices.dtype)
+    sub_distances = np.empty(counts[n_rows], dtype=np.float64)
+    for i in range(n_rows):
+        m = counts[i]
+        for k in range(offsets[i], offsets[i + 1]):
+            if distances[k] < radius:
+                sub_indices[m] = indices[k]
+                sub_distances[m] = distances[k]
+                m += 1
+    return counts, sub_indices, sub_distances
+
+
 @nb.njit(cache=True, parallel=PARALLEL)
 def number_density(offsets, indices, distances, re, n_rows):
     """n_i = sum_j w(r_ij) over every listed neighbour."""

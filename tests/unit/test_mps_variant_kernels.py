@@ -12,6 +12,7 @@ import pytest
 
 from mps.kernels import consistent as cs
 from mps.kernels import numpy_reference_variants as ref
+from mps.kernels import operators as ops
 from mps.kernels import shifting as sh
 from mps.kernels.neighbours import CellGrid, neighbour_lists
 
@@ -150,6 +151,35 @@ def test_pair_gradient_is_the_two_pair_operators_bit_for_bit(cloud, rng):
     gx, gy = cs.pair_gradient(phi, cx, cy, off, idx, nr)
     assert np.array_equal(gx, cs.pair_operator(phi, cx, off, idx, nr))
     assert np.array_equal(gy, cs.pair_operator(phi, cy, off, idx, nr))
+
+
+def test_the_gradient_on_the_pairs_within_its_radius_is_the_full_lists_bit_for_bit(cloud, rng):
+    """pairs_within keeps the pairs closer than r_e in their order (the NumPy mask), and the
+    corrected gradient on that sub-list equals the one on the 4.0 l0 list exactly: the step
+    takes it on the sub-list, which skips only zero terms."""
+    l0, x, y, nr, (off, idx, dist) = cloud
+    re = 2.1 * l0
+    sub_off, sub_idx, sub_dist = ops.pairs_within(off, idx, dist, re, nr)
+    keep = dist[: off[nr]] < re
+    rows = np.repeat(np.arange(nr), np.diff(off[: nr + 1]))
+    assert np.array_equal(
+        sub_off, np.concatenate([[0], np.cumsum(np.bincount(rows[keep], minlength=nr))])
+    )
+    assert np.array_equal(sub_idx, idx[: off[nr]][keep])
+    assert np.array_equal(sub_dist, dist[: off[nr]][keep])
+    phi = rng.standard_normal(x.size)
+    full = cs.pair_gradient(
+        phi,
+        *cs.corrected_gradient_coefficients(x, y, off, idx, dist, re, N0_GRADIENT, nr),
+        off,
+        idx,
+        nr,
+    )
+    cx, cy = cs.corrected_gradient_coefficients(
+        x, y, sub_off, sub_idx, sub_dist, re, N0_GRADIENT, nr
+    )
+    sub = cs.pair_gradient(phi, cx, cy, sub_off, sub_idx, nr)
+    assert np.array_equal(full[0], sub[0]) and np.array_equal(full[1], sub[1])
 
 
 def test_degenerate_rows_fall_back_to_standard_coefficients():
