@@ -70,6 +70,7 @@ MPS_FLAGS = {
     "shifting": "shifting",
     "shifting_coefficient": "shifting_coefficient",
     "viscosity": "viscosity",
+    "viscosity_preconditioner": "viscosity_preconditioner",
     "diffusion": "diffusion",
     "buoyancy": "buoyancy",
     "courant": "courant",

@@ -105,6 +105,22 @@ def test_variant_flags_reach_the_options():
     assert options.shifting_coefficient == 3.0
 
 
+def test_every_mps_option_has_a_flag_that_reaches_it():
+    """A flag the parser accepts but MPS_FLAGS leaves out is silently dropped (found
+    2026-12-18: --viscosity-preconditioner amg ran with jacobi)."""
+    import dataclasses
+
+    from mps.options import MPSOptions
+
+    fields = {f.name for f in dataclasses.fields(MPSOptions)}
+    assert set(cli.MPS_FLAGS.values()) - {"method"} == fields
+    parser = cli.build_parser()
+    flags = {a.dest for a in parser._subparsers._group_actions[0].choices["run"]._actions}
+    assert set(cli.MPS_FLAGS) <= flags
+    args = parser.parse_args(["run", "rayleigh_taylor", "--viscosity-preconditioner", "amg"])
+    assert cli._mps_options(args).viscosity_preconditioner == "amg"
+
+
 def test_method_flag_with_a_file_and_flags_over_it(tmp_path):
     from mps.options import MPSOptions
 
