@@ -28,6 +28,7 @@ from mps.options import (
     COMPRESSIBILITY_DEFAULT,
     GRADIENTS,
     LAPLACIANS,
+    MEAN_VELOCITIES,
     MIXED_WEIGHT_DEFAULT,
     PPE_SOURCES,
     PRECONDITIONERS,
@@ -73,6 +74,7 @@ MPS_FLAGS = {
     "viscosity_preconditioner": "viscosity_preconditioner",
     "diffusion": "diffusion",
     "buoyancy": "buoyancy",
+    "mean_velocity": "mean_velocity",
     "courant": "courant",
     "linear_solver": "linear_solver",
     "tolerance": "tolerance",
@@ -455,6 +457,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     m.add_argument("--diffusion", choices=("implicit", "explicit"))
     m.add_argument("--buoyancy", choices=BUOYANCY_FORMS, help="buoyancy form [full]")
+    m.add_argument(
+        "--mean-velocity",
+        choices=MEAN_VELOCITIES,
+        help="free, or zero: each step removes the fluid's mean velocity and displacement "
+        "(a closed box's exact flow has none) [free]",
+    )
     m.add_argument("--courant", type=float, help="Courant number in (0, 1] [0.2]")
     m.add_argument("--linear-solver", help="cg-amg | cg-ilu | direct")
     m.add_argument("--tolerance", type=float, help="relative residual of the linear solves")

@@ -69,6 +69,16 @@ SHIFTINGS = ("none", "fickian")  # particle shifting after the correction (Lind 
 # on the pressure); or its horizontal anomaly (less its horizontal mean at each height, a pure
 # pressure term).
 BUOYANCY_FORMS = ("full", "wall-reference", "horizontal-anomaly")
+# The fluid's mean velocity over a step (mps.stepper Stepper.remove_mean_motion). In a box with
+# impermeable walls the exact flow has int u dV = oint x (u . n) dS - int x div u dV = 0, so
+# the fluid's centroid does not move. MPS's difference-form pressure gradient does not sum to
+# the walls' force (sum_i grad p_i != 0), and its per-step net force drives the centroid in an
+# oscillation: on benard (best preset, N = 625, t = 0.1-0.15) the pressure correction carries
+# the step's change of <v> with correlation 0.999 (viscous solve 0.06, buoyancy 0.06,
+# shifting -0.10). "free", the seed's: the step's mean is kept; "zero": each step removes the
+# fluid's mean velocity and mean displacement (the least-squares projection onto the
+# constraint, a uniform correction).
+MEAN_VELOCITIES = ("free", "zero")
 # How the density source's relaxation gamma follows the time step (mps.ppe_sources.rhs_density),
 # name -> the power k of gamma x min(1, dt / dt_ref)^k, dt_ref the step at
 # RELAXATION_REFERENCE_COURANT. per-step (k = 0), the seed's: each step removes gamma of the
@@ -152,6 +162,7 @@ class MPSOptions:
     # A of Lind et al. (2012): D = A l0 |u_i| dt.
     shifting_coefficient: float = SHIFTING_COEFFICIENT_DEFAULT
     buoyancy: str = "full"
+    mean_velocity: str = "free"  # MEAN_VELOCITIES
     viscosity: str = "implicit"
     # The implicit viscous solve's preconditioner: "jacobi" (its diagonal) or "amg" (a reused
     # smoothed-aggregation V-cycle whose iterations do not grow with resolution or dt Pr /
@@ -230,6 +241,7 @@ class MPSOptions:
         if _number("shifting_coefficient", self.shifting_coefficient) <= 0.0:
             raise _err("shifting_coefficient", self.shifting_coefficient, "must be > 0")
         _choice("buoyancy", self.buoyancy, BUOYANCY_FORMS)
+        _choice("mean_velocity", self.mean_velocity, MEAN_VELOCITIES)
         _choice("viscosity", self.viscosity, IMPLICIT_EXPLICIT)
         _choice("viscosity_preconditioner", self.viscosity_preconditioner, PRECONDITIONERS)
         if self.viscosity_preconditioner == "amg" and self.laplacian != "standard":

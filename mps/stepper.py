@@ -508,12 +508,32 @@ class Stepper:
                 guess=self._implicit_guess("T", state, state.T, dt),
             )
             self._remember_increment("T", state, state.T, new.T, dt)
+        # The step's advection moved the fluid by dt (u, v) of the corrected velocity; the
+        # shift that follows re-samples the fields where it moves the particles, so it carries
+        # no fluid and its mean displacement is not the fluid's.
+        advected = (float(new.u.mean()), float(new.v.mean())) if sc.flow else (0.0, 0.0)
         if sc.shifts:
             with self.timer.phase("shifting"):
                 shifting.shift(self, new, hood, dt)
+        if sc.flow and self.options.mean_velocity == "zero":
+            self.remove_mean_motion(new, dt, advected)
         new.t = state.t + dt
         new.step = state.step + 1
         return new
+
+    def remove_mean_motion(self, new: State, dt: float, advected: tuple[float, float]) -> None:
+        """Option mean_velocity = "zero" (mps.options MEAN_VELOCITIES), in place on `new`: the
+        fluid's mean velocity is removed, and so is the step's mean advection dt `advected`
+        (the mean corrected velocity before any shift), so that the fluid, not the particles,
+        keeps its centroid, as the exact flow in a closed box does. The shift's own mean
+        displacement stays: it moved particles through the fields (each one's values
+        re-sampled where it went), not fluid, and moving them back without that re-sampling
+        would displace T."""
+        nf = self.system.n_fluid
+        new.u = new.u - new.u.mean()
+        new.v = new.v - new.v.mean()
+        new.x[:nf] -= dt * advected[0]
+        new.y[:nf] -= dt * advected[1]
 
     # ------------------------------------------------------------------ pressure
     def pressure_gradient(

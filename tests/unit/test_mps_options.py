@@ -42,6 +42,7 @@ def test_defaults_give_the_seed_lattice():
         ({"pressure_increment": -0.1}, "pressure_increment"),
         ({"pressure_increment": 1.01}, "pressure_increment"),
         ({"pressure_increment": "half"}, "pressure_increment"),
+        ({"mean_velocity": "removed"}, "mean_velocity = 'removed': allowed: free, zero"),
     ],
 )
 def test_bad_values_name_the_option(changes, option):
@@ -64,6 +65,7 @@ def test_defaults_are_the_seed_method():
         "standard",
         "none",
     )
+    assert o.mean_velocity == "free"
 
 
 def test_variants_from_toml_and_recorded(tmp_path: Path):

@@ -50,3 +50,31 @@ def test_mean_velocity_is_the_particle_centroids_oscillation():
     assert np.corrcoef(mean_v, centroid_v)[0, 1] > 0.99
     assert rms > 0.002  # the oscillation this test is about is there
     assert abs(float(mean_v.mean())) / scale < 0.2 * rms
+
+
+def test_mean_velocity_zero_removes_the_mean_and_keeps_the_flow():
+    """Option mean_velocity = "zero" (mps.options MEAN_VELOCITIES): every step ends with the
+    fluid's mean velocity at round-off, and the convecting flow is the same one.
+
+    Measured 2026-12-18 on this window (N = 625, best preset, lattice, t = 0.1-0.15): max
+    |<v>|/vrms 9e-17 against 4.9e-2 with "free"; vrms mean 39.47 against 39.72 (-0.6 %, the
+    onset's phase; over the steady t = 0.3-0.6 the two read vrms 41.53 / 41.54 and bottom
+    Nu 5.714 / 5.727; scratch script in the issue's note).
+    The bound on vrms is 2 %: three times the measured difference.
+    """
+    scene = load_scene("benard")
+    runs = {}
+    for mean_velocity in ("free", "zero"):
+        options = {"method": "best", "particles": 625, "mean_velocity": mean_velocity}
+        stepper = prepare(scene, MPSOptions.from_dict(options))
+        state = stepper.initial_state()
+        mean_v, vrms = [], []
+        while state.t < END:
+            state = stepper.step(state, stepper.stable_dt(state))
+            if state.t >= WINDOW_START:
+                mean_v.append(abs(state.v.mean()))
+                vrms.append(np.sqrt(np.mean(state.u**2 + state.v**2)))
+        runs[mean_velocity] = (max(mean_v) / np.mean(vrms), float(np.mean(vrms)))
+    assert runs["zero"][0] < 1e-12
+    assert runs["free"][0] > 1e-2  # the oscillation the option removes is there without it
+    assert abs(runs["zero"][1] / runs["free"][1] - 1.0) < 0.02
