@@ -42,18 +42,26 @@ def pair_distances(x, y, offsets, indices, n_rows):
 
 
 @nb.njit(cache=True)
+def row_starts_within(offsets, distances, radius, n_rows, extra):
+    """CSR row starts (int32) of rows 0..n_rows-1 holding their listed pairs closer than
+    `radius` plus `extra` entries each (1: a diagonal first)."""
+    starts = np.zeros(n_rows + 1, dtype=np.int32)
+    for i in range(n_rows):
+        c = extra
+        for k in range(offsets[i], offsets[i + 1]):
+            if distances[k] < radius:
+                c += 1
+        starts[i + 1] = starts[i] + c
+    return starts
+
+
+@nb.njit(cache=True)
 def pairs_within(offsets, indices, distances, radius, n_rows):
     """The listed pairs of rows 0..n_rows-1 closer than `radius`, in their listed order, as
     (offsets, indices, distances). The step's lists reach the Laplacian's r_e = 4.0 l0, so a
     gradient at r_e = 2.1 l0 has nonzero coefficients on about a quarter of them; on the
     sub-list its sums skip only zero terms and so are the same to the bit."""
-    counts = np.zeros(n_rows + 1, dtype=offsets.dtype)
-    for i in range(n_rows):
-        c = 0
-        for k in range(offsets[i], offsets[i + 1]):
-            if distances[k] < radius:
-                c += 1
-        counts[i + 1] = counts[i] + c
+    counts = row_starts_within(offsets, distances, radius, n_rows, 0)
     sub_indices = np.empty(counts[n_rows], dtype=indices.dtype)
     sub_distances = np.empty(counts[n_rows], dtype=np.float64)
     for i in range(n_rows):
@@ -286,13 +294,7 @@ def laplacian_rows(offsets, indices, distances, re, coef, n_rows):
     diagonal): laplacian_matrix(..., n_rows, n_diag = all) with the ghost columns kept
     (column j is particle j), i.e. [L_ff | L_fg] of the implicit solves in one matrix
     and one pass. Diagonal first in each row; its position in data is returned."""
-    indptr = np.zeros(n_rows + 1, dtype=np.int32)
-    for i in range(n_rows):
-        c = 1
-        for k in range(offsets[i], offsets[i + 1]):
-            if distances[k] < re:
-                c += 1
-        indptr[i + 1] = indptr[i] + c
+    indptr = row_starts_within(offsets, distances, re, n_rows, 1)
     cols = np.empty(indptr[n_rows], dtype=np.int32)
     data = np.empty(indptr[n_rows], dtype=np.float64)
     diagonal = np.empty(n_rows, dtype=np.int32)
