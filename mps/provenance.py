@@ -288,12 +288,34 @@ def solver_code_hash(solver: str) -> str:
     return code_hash(solver_entry_modules(solver))
 
 
+def blas_cores() -> str:
+    """The BLAS libraries loaded in this process and the kernel each uses (threadpoolctl),
+    e.g. "openblas 0.3.30 Haswell": the kernel sets the round-off of every dot product, so
+    two machines agree to the bit only with the same one (the Makefile pins it)."""
+    # numpy and scipy load their BLAS on import; scipy.sparse.linalg brings scipy's.
+    import numpy  # noqa: F401
+    import scipy.sparse.linalg  # noqa: F401
+    from threadpoolctl import threadpool_info
+
+    found = sorted(
+        {
+            f"{lib.get('internal_api')} {lib.get('version')} {lib.get('architecture', '?')}"
+            for lib in threadpool_info()
+            if lib.get("user_api") == "blas"
+        }
+    )
+    return "; ".join(found) or "none found"
+
+
 def machine() -> str:
     import os
 
     cores = os.cpu_count()
     python = platform.python_version()
-    return f"{platform.machine()} {platform.system()}, {cores} cores, Python {python}"
+    return (
+        f"{platform.machine()} {platform.system()}, {cores} cores, Python {python}, "
+        f"BLAS {blas_cores()}"
+    )
 
 
 def provenance_attrs(solver: str) -> dict[str, str]:

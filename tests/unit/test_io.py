@@ -1,6 +1,7 @@
 """Run files: round trips and atomic writes."""
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -58,6 +59,13 @@ def test_particle_run_round_trip(tmp_path, rng):
         assert back.attrs[f"version_{lib}"]
     assert back.attrs["code_version"] and back.attrs["solver_code_hash"]
     assert back["T"].attrs["units"] == "nondimensional"
+    # The BLAS kernel sets the round-off of the run (the Makefile pins it): recorded, and
+    # the pinned one when OPENBLAS_CORETYPE is set.
+    assert "BLAS openblas" in back.attrs["machine"]
+    pinned = os.environ.get("OPENBLAS_CORETYPE")
+    if pinned:
+        blas = back.attrs["machine"].split("BLAS ", 1)[1]
+        assert all(lib.split()[-1].lower() == pinned.lower() for lib in blas.split("; ")), blas
 
 
 def test_grid_run_round_trip(tmp_path, rng):
