@@ -559,6 +559,9 @@ def run_study(settings: StudySettings) -> StudyResult:
             row["wall_time"] = record.get("wall_time")
             last_good = record.get("last_good_state")
             row["last_good_state"] = last_good or ""
+            # Always set, so the table's columns keep their order whether or not the last
+            # good state is still where its record says (a moved store loses it).
+            row["file_problems"] = ""
             if last_good and Path(last_good).exists():
                 row["file_problems"] = "; ".join(file_problems(read_run(last_good))) or "none"
             rows.append(row)
