@@ -460,7 +460,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument(
         "--mean-velocity",
         choices=MEAN_VELOCITIES,
-        help="free, or zero: each step removes the fluid's mean velocity and displacement "
+        help="free, or zero: each step removes the fluid's mean velocity and mean advection "
         "(a closed box's exact flow has none) [free]",
     )
     m.add_argument("--courant", type=float, help="Courant number in (0, 1] [0.2]")

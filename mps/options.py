@@ -76,8 +76,9 @@ BUOYANCY_FORMS = ("full", "wall-reference", "horizontal-anomaly")
 # oscillation: on benard (best preset, N = 625, t = 0.1-0.15) the pressure correction carries
 # the step's change of <v> with correlation 0.999 (viscous solve 0.06, buoyancy 0.06,
 # shifting -0.10). "free", the seed's: the step's mean is kept; "zero": each step removes the
-# fluid's mean velocity and mean displacement (the least-squares projection onto the
-# constraint, a uniform correction).
+# fluid's mean velocity and its mean advection (the least-squares projection onto the
+# constraint, a uniform correction; the shift's mean displacement stays, since the shift
+# re-samples the fields where it moves a particle and carries no fluid).
 MEAN_VELOCITIES = ("free", "zero")
 # How the density source's relaxation gamma follows the time step (mps.ppe_sources.rhs_density),
 # name -> the power k of gamma x min(1, dt / dt_ref)^k, dt_ref the step at

@@ -44,9 +44,8 @@ def shift(stepper: Stepper, new: State, hood: Neighbourhood, dt: float) -> None:
         nf,
         SHIFT_MAX_FRACTION,
     )
-    off, idx, near = ops.pairs_within(hood.offsets, hood.indices, dist, c.re_gradient, nf)
-    cx, cy = cons.corrected_gradient_coefficients(
-        new.x, new.y, off, idx, near, c.re_gradient, c.n0_gradient, nf
+    off, idx, cx, cy = cons.corrected_gradient_on_its_pairs(
+        new.x, new.y, hood.offsets, hood.indices, dist, c.re_gradient, c.n0_gradient, nf
     )
 
     def taylor(field_all: np.ndarray) -> np.ndarray:

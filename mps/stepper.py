@@ -508,14 +508,16 @@ class Stepper:
                 guess=self._implicit_guess("T", state, state.T, dt),
             )
             self._remember_increment("T", state, state.T, new.T, dt)
-        # The step's advection moved the fluid by dt (u, v) of the corrected velocity; the
-        # shift that follows re-samples the fields where it moves the particles, so it carries
-        # no fluid and its mean displacement is not the fluid's.
-        advected = (float(new.u.mean()), float(new.v.mean())) if sc.flow else (0.0, 0.0)
+        removes_mean = sc.flow and self.options.mean_velocity == "zero"
+        if removes_mean:
+            # The step's advection moved the fluid by dt (u, v) of the corrected velocity; the
+            # shift that follows re-samples the fields where it moves the particles, so it
+            # carries no fluid and its mean displacement is not the fluid's.
+            advected = (float(new.u.mean()), float(new.v.mean()))
         if sc.shifts:
             with self.timer.phase("shifting"):
                 shifting.shift(self, new, hood, dt)
-        if sc.flow and self.options.mean_velocity == "zero":
+        if removes_mean:
             self.remove_mean_motion(new, dt, advected)
         new.t = state.t + dt
         new.step = state.step + 1
@@ -552,9 +554,8 @@ class Stepper:
         # the force repulsive but is an artificial stabilisation term, and with corrected
         # operators that stabilisation error dominates the total (Duan et al. 2019).
         if method == "corrected":
-            off, idx, near = ops.pairs_within(hood.offsets, hood.indices, dist, c.re_gradient, nf)
-            cx, cy = cons.corrected_gradient_coefficients(
-                x, y, off, idx, near, c.re_gradient, c.n0_gradient, nf
+            off, idx, cx, cy = cons.corrected_gradient_on_its_pairs(
+                x, y, hood.offsets, hood.indices, dist, c.re_gradient, c.n0_gradient, nf
             )
             return cons.pair_gradient(p, cx, cy, off, idx, nf)
         cx, cy, _ = cons.lsmps_coefficients(

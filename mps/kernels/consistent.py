@@ -30,6 +30,7 @@ import numba as nb
 import numpy as np
 
 from mps.kernels import PARALLEL
+from mps.kernels.operators import pairs_within
 
 DIMENSION = 2
 
@@ -146,6 +147,16 @@ def corrected_gradient_coefficients(x, y, offsets, indices, distances, re, n0, n
                 cx[k] = 0.0
                 cy[k] = 0.0
     return cx, cy
+
+
+def corrected_gradient_on_its_pairs(x, y, offsets, indices, distances, re, n0, n_rows):
+    """The corrected gradient's coefficients on the pairs within its radius `re` (the step's
+    lists reach the Laplacian's, about four times as many pairs): (offsets, indices, cx,
+    cy) of that sub-list, for pair_gradient. The same gradient as on the full lists to the
+    bit (operators.pairs_within); the pressure gradient and the shift both take it."""
+    off, idx, near = pairs_within(offsets, indices, distances, re, n_rows)
+    cx, cy = corrected_gradient_coefficients(x, y, off, idx, near, re, n0, n_rows)
+    return off, idx, cx, cy
 
 
 @nb.njit(cache=True, parallel=PARALLEL)
