@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from comparisons.interpolate import interpolation_error_table
-from comparisons.store import RunStore
+from comparisons.store import RunStore, checkout_relative
 from comparisons.studies import STUDY_NAMES
 from comparisons.studies.arrangement import run_study as run_arrangement_study
 from comparisons.studies.common import (
@@ -250,7 +250,7 @@ def provenance_section(elapsed: float, quick: bool, full: bool) -> str:
 
 def write_page(path: Path, title: str, body: str) -> Path:
     """One page of the report: its title, then its body."""
-    atomic_write_text(path, f"# {title}\n\n{body}\n")
+    atomic_write_text(path, checkout_relative(f"# {title}\n\n{body}\n"))
     return path
 
 
@@ -395,5 +395,5 @@ def write_report(
         ]
     )
     path = out_dir / "README.md"
-    atomic_write_text(path, text)
+    atomic_write_text(path, checkout_relative(text))
     return path

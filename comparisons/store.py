@@ -30,6 +30,7 @@ from mps.io import atomic_write_text, json_default, read_run
 from mps.scene import Scene, loads_scene
 
 DEFAULT_ROOT = Path(__file__).resolve().parent.parent / "runs"
+CHECKOUT = DEFAULT_ROOT.parent
 FAILURE_SUFFIX = ".failed.json"
 # "exception": the solver raised (deterministic: not retried unless asked);
 # "worker-died": the worker process was lost (retried on the next call);
@@ -278,6 +279,13 @@ class RunStore:
         """Forget earlier renders' not-made records (a render from the store starts here)."""
         for path in self.not_made_records():
             path.unlink(missing_ok=True)
+
+
+def checkout_relative(text: str) -> str:
+    """`text` with this checkout's own location taken off the paths in it: the report names
+    a run file of the default store as ``runs/mps/<scene>-<key>.nc``, so that a clone in
+    another folder, with the same code and so the same keys, writes the same report."""
+    return text.replace(f"{CHECKOUT}/", "")
 
 
 def failure_path(path: str | Path) -> Path:

@@ -26,7 +26,7 @@ import numpy as np
 import xarray as xr
 
 from comparisons.executor import is_failure, run_specs
-from comparisons.store import RunSpec, RunStore
+from comparisons.store import RunSpec, RunStore, checkout_relative
 from mps.io import atomic_write_text, read_run
 from mps.options import MPSOptions
 from mps.provenance import code_hash
@@ -244,8 +244,13 @@ def run_wall_time(ds: xr.Dataset) -> float:
 
 
 def csv_value(value: Any) -> Any:
-    """A table cell: floats to six significant digits, everything else as it is."""
-    return f"{value:.6g}" if isinstance(value, float) else value
+    """A table cell: floats to six significant digits, paths relative to the checkout
+    (store.checkout_relative), everything else as it is."""
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    if isinstance(value, str | Path):
+        return checkout_relative(str(value))
+    return value
 
 
 def write_csv(path: Path, rows: list[dict[str, Any]]) -> Path:

@@ -5,12 +5,14 @@ own, see each study's run_study), no run."""
 import copy
 import math
 import re
+from dataclasses import replace
 
 import pytest
 
 from comparisons import report, verdict
+from comparisons.store import CHECKOUT, DEFAULT_ROOT
 from comparisons.studies import arrangement, heavy_layer, stability
-from comparisons.studies.common import StudyResult
+from comparisons.studies.common import StudyResult, write_csv
 from comparisons.studies.method_variants import DEFAULT_NAME
 
 HEADINGS = {
@@ -503,3 +505,22 @@ def test_a_variant_is_named_only_where_it_beats_the_seed():
     assert "no variant brings (a) and (b) closer than the seed's method" in row[3]
     assert "no variant raises the order above the seed's method's" in row[3]
     assert "CPU per step" not in row[1]
+
+
+def test_the_report_names_the_default_stores_run_files_relative_to_the_checkout(tmp_path):
+    # A failure's text and record name files of the default store by absolute path; the
+    # report writes them as runs/..., so that a clone in another folder (same code, so the
+    # same run keys) writes the same pages and tables.
+    run_file = DEFAULT_ROOT / "mps" / "hot_blob-0123abcd.lastgood.nc"
+    elsewhere = "/elsewhere/runs/mps/hot_blob-0123abcd.nc"  # a store outside the checkout
+    sections = _sections()
+    first = sections[0]
+    sections[0] = replace(first, markdown=f"{first.markdown}\n- written to {run_file}; {elsewhere}")
+    report.write_report(sections, tmp_path, quick=False, full=False, elapsed=3.0)
+    page = (tmp_path / f"{first.name}.md").read_text()
+    assert "written to runs/mps/hot_blob-0123abcd.lastgood.nc;" in page
+    assert str(CHECKOUT) not in page and elsewhere in page
+    table = write_csv(tmp_path / "t.csv", [{"record": run_file, "error_text": f"at {run_file}"}])
+    assert table.read_text().splitlines()[1] == (
+        "runs/mps/hot_blob-0123abcd.lastgood.nc,at runs/mps/hot_blob-0123abcd.lastgood.nc"
+    )
