@@ -47,13 +47,12 @@ from comparisons.store import (
     write_failure_record,
 )
 from mps import progress as progress_bars
-from mps.driver import RunStopped
+from mps.driver import RunStopped, lastgood_path
 from mps.io import write_run
 from mps.scene import Scene
 
 SolverFunction = Callable[[Scene, dict[str, Any], Path], xr.Dataset]
 Job = tuple[str, RunSpec, Path, SolverFunction]  # run key, spec, file to write, solver
-LAST_GOOD_SUFFIX = ".lastgood.nc"
 
 
 class ExecutorError(ValueError):
@@ -222,7 +221,7 @@ def execute_spec(
         write_run(ds, path)
     except Exception as exc:  # recorded for the study to classify, not raised
         extra: dict[str, Any] = {"traceback": traceback.format_exc(limit=20)}
-        last_good = path.with_suffix(LAST_GOOD_SUFFIX)  # as mps.run.lastgood_path
+        last_good = lastgood_path(path)
         if last_good.exists():
             extra["last_good_state"] = str(last_good)
         for name in ("step", "time", "reason"):  # e.g. a safety stop's details

@@ -12,10 +12,21 @@ import json
 from pathlib import Path
 from typing import Any
 
+from comparisons.store import FAILURE_SUFFIX
+from mps.driver import lastgood_path
+
 
 def failure_record(path: str | Path) -> dict[str, Any]:
     """The failure record the executor wrote for a run that did not finish."""
     return json.loads(Path(path).read_text())
+
+
+def last_good_state(record_path: str | Path) -> Path:
+    """Where a failed run's last good state is, if it wrote one: beside the run file the
+    record at `record_path` stands for (mps.run.lastgood_path), which is where the run
+    wrote it. The record also names that path, but as it was when the run was made, so a
+    store that was moved since has it only here."""
+    return lastgood_path(str(record_path).removesuffix(FAILURE_SUFFIX))
 
 
 def stop_fields(record: dict[str, Any]) -> dict[str, Any] | None:

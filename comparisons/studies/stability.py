@@ -60,7 +60,7 @@ from comparisons.studies.common import (
     unique_runs,
     write_csv,
 )
-from comparisons.studies.failures import failure_details, failure_record
+from comparisons.studies.failures import failure_details, failure_record, last_good_state
 from comparisons.studies.measures import ERROR_TIMES, METHOD, grid_error, particle_errors
 from comparisons.studies.method_variants import BEST, variants_named
 from mps.io import KIND_FLUID, read_run, scene_of
@@ -526,6 +526,24 @@ def _end_error(run: xr.Dataset, reference: xr.Dataset, converged: bool) -> tuple
     return float(mm["rms_T"].values[-1]), f"projection {reference['x'].size}"
 
 
+def failed_run_cells(path: Path) -> dict[str, Any]:
+    """The table cells of a run that failed, from its failure record beside `path` (its
+    place in the store): no error to measure, the stop's details and outcome, its wall
+    time, and its last good state (failures.last_good_state, so a moved store keeps it)
+    with what is wrong in it. Both of its cells are always set, blank without one, so that
+    the table's columns keep one order."""
+    record = failure_record(path)
+    cells: dict[str, Any] = {"error": math.nan, **failure_details(record)}
+    cells["outcome"] = failed_outcome(cells)
+    cells["wall_time"] = record.get("wall_time")
+    last_good = last_good_state(path)
+    cells["last_good_state"] = last_good if last_good.exists() else ""
+    cells["file_problems"] = ""
+    if last_good.exists():
+        cells["file_problems"] = "; ".join(file_problems(read_run(last_good))) or "none"
+    return cells
+
+
 def run_study(settings: StudySettings) -> StudyResult:
     study = study_start("mpsbench study stability", settings)
     command, out_dir = study.command, settings.out_dir
@@ -552,18 +570,7 @@ def run_study(settings: StudySettings) -> StudyResult:
             "series": s.series,
         }
         if s.run.label in failed:
-            record = failure_record(path)
-            row["error"] = math.nan  # no end state to measure
-            row.update(failure_details(record))
-            row["outcome"] = failed_outcome(row)
-            row["wall_time"] = record.get("wall_time")
-            last_good = record.get("last_good_state")
-            row["last_good_state"] = last_good or ""
-            # Always set, so the table's columns keep their order whether or not the last
-            # good state is still where its record says (a moved store loses it).
-            row["file_problems"] = ""
-            if last_good and Path(last_good).exists():
-                row["file_problems"] = "; ".join(file_problems(read_run(last_good))) or "none"
+            row.update(failed_run_cells(path))
             rows.append(row)
             continue
         ds = datasets[s.run.label]

@@ -593,3 +593,25 @@ def test_the_route_check_judges_the_split_route_by_two_full_builds():
     specs = routes.route_specs(common.study_scene(common.OUTPUT_STEP))
     # Both methods from every arrangement of the check, each at its own count.
     assert len(specs) == 2 * len(routes.route_sources())
+
+
+def test_a_moved_stores_failed_run_keeps_its_last_good_state(tmp_path):
+    """The stability table finds a failed run's last good state beside its record, not at
+    the path the record names (the store's place when the run was made): a store moved
+    since (a fresh clone's, here from a/ to b/) gives the same cells. Same run as above."""
+    from mps.options import MPSOptions
+
+    options = MPSOptions.from_dict({"particles": 100, "ppe_relaxation": 1.0, "max_steps": 400})
+    spec = RunSpec("mps", SCENE, options.to_dict(), label="blows up")
+    (made,) = run_specs([spec], store=RunStore(tmp_path / "a"), workers=1, progress=False)
+    before = stability.failed_run_cells(made)
+    (tmp_path / "a").rename(tmp_path / "b")
+    moved = tmp_path / "b" / made.relative_to(tmp_path / "a")
+    assert json.loads(moved.read_text())["last_good_state"].startswith(str(tmp_path / "a"))
+    after = stability.failed_run_cells(moved)
+    assert before["file_problems"] == after["file_problems"] == "none"
+    assert after["last_good_state"] == failures.last_good_state(moved)
+    assert after["last_good_state"].is_file()
+    assert {k: v for k, v in before.items() if k != "last_good_state"} == {
+        k: v for k, v in after.items() if k != "last_good_state"
+    }
