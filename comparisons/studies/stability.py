@@ -527,11 +527,11 @@ def _end_error(run: xr.Dataset, reference: xr.Dataset, converged: bool) -> tuple
 
 
 def failed_run_cells(path: Path) -> dict[str, Any]:
-    """The table cells of a run that failed, from its failure record beside `path` (its
-    place in the store): no error to measure, the stop's details and outcome, its wall
-    time, and its last good state (failures.last_good_state, so a moved store keeps it)
-    with what is wrong in it. Both of its cells are always set, blank without one, so that
-    the table's columns keep one order."""
+    """The table cells of a run that failed, from its failure record at `path` (what the
+    store gave for it in place of a run file): no error to measure, the stop's details
+    and outcome, its wall time, and its last good state (failures.last_good_state, so a
+    moved store keeps it) with what is wrong in it. Both of its cells are always set,
+    blank without one, so that the table's columns keep one order."""
     record = failure_record(path)
     cells: dict[str, Any] = {"error": math.nan, **failure_details(record)}
     cells["outcome"] = failed_outcome(cells)
