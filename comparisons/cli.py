@@ -26,10 +26,12 @@ from comparisons.studies import STUDY_NAMES
 from mps.options import (
     BUOYANCY_FORMS,
     COMPRESSIBILITY_DEFAULT,
+    DIFFUSION_METHODS,
     GRADIENTS,
     LAPLACIANS,
     MEAN_VELOCITIES,
     MIXED_WEIGHT_DEFAULT,
+    POSITION_UPDATES,
     PPE_SOURCES,
     PRECONDITIONERS,
     RELAXATION_REFERENCE_COURANT,
@@ -75,6 +77,7 @@ MPS_FLAGS = {
     "diffusion": "diffusion",
     "buoyancy": "buoyancy",
     "mean_velocity": "mean_velocity",
+    "position_update": "position_update",
     "courant": "courant",
     "linear_solver": "linear_solver",
     "tolerance": "tolerance",
@@ -448,20 +451,26 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         help=f"A in D = A l0 |u| dt, > 0 [{SHIFTING_COEFFICIENT_DEFAULT}]",
     )
-    m.add_argument("--viscosity", choices=("implicit", "explicit"))
+    m.add_argument("--viscosity", choices=DIFFUSION_METHODS, help="[implicit]")
     m.add_argument(
         "--viscosity-preconditioner",
         choices=PRECONDITIONERS,
         help="the implicit viscous solve's preconditioner: jacobi, or amg (a reused V-cycle "
         "whose iterations do not grow with resolution; the Stokes limit) [jacobi]",
     )
-    m.add_argument("--diffusion", choices=("implicit", "explicit"))
+    m.add_argument("--diffusion", choices=DIFFUSION_METHODS, help="[implicit]")
     m.add_argument("--buoyancy", choices=BUOYANCY_FORMS, help="buoyancy form [full]")
     m.add_argument(
         "--mean-velocity",
         choices=MEAN_VELOCITIES,
         help="free, or zero: each step removes the fluid's mean velocity and mean advection "
         "(a closed box's exact flow has none) [free]",
+    )
+    m.add_argument(
+        "--position-update",
+        choices=POSITION_UPDATES,
+        help="how a step moves the particles: end-of-step (r += dt u^{n+1}, the seed's) or "
+        "trapezoidal (r += dt (u^n + u^{n+1}) / 2, second order) [end-of-step]",
     )
     m.add_argument("--courant", type=float, help="Courant number in (0, 1] [0.2]")
     m.add_argument("--linear-solver", help="cg-amg | cg-ilu | direct")

@@ -16,6 +16,7 @@ import scipy.sparse.linalg as spla
 
 from mps.kernels import consistent as cons
 from mps.kernels import operators as ops
+from mps.options import IMPLICIT_WEIGHTS
 from mps.viscous_amg import (
     SPARSE_RADIUS,
     ViscousPreconditioner,
@@ -156,7 +157,8 @@ def diffuse(
     guess: np.ndarray | None = None,
     preconditioner: ViscousPreconditioner | None = None,
 ) -> np.ndarray:
-    """phi + dt (diffusivity lap phi + source), implicit or explicit.
+    """phi + dt (diffusivity lap phi + source): implicit (backward Euler or Crank-Nicolson,
+    `method` of mps.options DIFFUSION_METHODS) or explicit.
 
     Ghost values are ghost_sign * (mirror @ phi) + ghost_offset, of the same time
     level as the fluid values they reflect. `scale`: the size of the field phi is a part
@@ -191,7 +193,11 @@ def diffuse(
                 out += dt * source
         return out
     L, diag = stepper._fluid_laplacian(hood, laplacian)
-    alpha = dt * diffusivity
+    # theta of the implicit solves (mps.options DIFFUSION_METHODS): the new value's share of
+    # the Laplacian, 1 (backward Euler) or 1/2 (Crank-Nicolson); alpha is the matrix's.
+    theta = IMPLICIT_WEIGHTS[method]
+    explicit_alpha = (1.0 - theta) * dt * diffusivity
+    alpha = theta * dt * diffusivity
     if not tolerance > 0.0:
         raise ValueError(f"diffuse: tolerance = {tolerance!r}: an implicit solve needs one > 0")
     with stepper.timer.phase(phase):
@@ -203,6 +209,11 @@ def diffuse(
             offsets = np.zeros(L.shape[1])
             offsets[nf:] = ghost_offset
             rhs += alpha * (L @ offsets)
+        if explicit_alpha > 0.0:
+            # The old value's share: (1 - theta) dt diffusivity lap phi^n, ghosts included.
+            rhs += explicit_alpha * (
+                L @ np.concatenate([phi, ghost_sign * (hood.mirror @ phi) + ghost_offset])
+            )
         if source is not None:
             rhs += dt * source
         # M x = x - alpha [L_ff | L_fg] [x; sign * (mirror @ x)], applied without

@@ -21,7 +21,13 @@ from mps.presets import method_name, preset_options
 from mps.scene_schema import finite_number
 
 ARRANGEMENTS = ("lattice", "hex", "jitter", "relaxed")
-IMPLICIT_EXPLICIT = ("implicit", "explicit")
+# How viscosity and heat diffusion advance in time (mps.diffusion.diffuse): "implicit", backward
+# Euler (the seed's: first order, and L-stable, so a stiff mode dt nu / l0^2 >> 1 is damped);
+# "crank-nicolson", theta = 1/2 (second order; a stiff mode is kept at amplification -1, so
+# not for the Stokes limit); "explicit", forward Euler within DIFFUSION_NUMBER.
+DIFFUSION_METHODS = ("implicit", "crank-nicolson", "explicit")
+# The new value's share of the Laplacian in each implicit method.
+IMPLICIT_WEIGHTS = {"implicit": 1.0, "crank-nicolson": 0.5}
 LINEAR_SOLVERS = ("cg-amg", "cg-ilu", "direct")
 DEFAULT_PARTICLES = 2500
 # gamma and alpha of the "mixed" source: Tanaka & Masunaga's own range (gamma 0.01-0.05, no
@@ -80,6 +86,15 @@ BUOYANCY_FORMS = ("full", "wall-reference", "horizontal-anomaly")
 # constraint, a uniform correction; the shift's mean displacement stays, since the shift
 # re-samples the fields where it moves a particle and carries no fluid).
 MEAN_VELOCITIES = ("free", "zero")
+# How a step moves the fluid particles (mps.stepper Stepper.step). "end-of-step", the seed's
+# (Koshizuka & Oka 1996): r^{n+1} = r^n + dt u^{n+1} with the corrected velocity (symplectic
+# Euler), which for a parcel accelerating from rest at a runs ahead by a t dt / 2: a first-order
+# error in time (hot_blob's heat rises too fast, by an amount linear in the Courant number).
+# "trapezoidal": r^{n+1} = r^n + dt (u^n + u^{n+1}) / 2, exact for a constant acceleration. The
+# pressure equation still sees r* = r^n + dt u* and the correction moves by -dt^2 grad p; the
+# half step dt (u^n - u^{n+1}) / 2 follows the correction, and the density source meets what
+# it changes in the next step.
+POSITION_UPDATES = ("end-of-step", "trapezoidal")
 # How the density source's relaxation gamma follows the time step (mps.ppe_sources.rhs_density),
 # name -> the power k of gamma x min(1, dt / dt_ref)^k, dt_ref the step at
 # RELAXATION_REFERENCE_COURANT. per-step (k = 0), the seed's: each step removes gamma of the
@@ -164,6 +179,7 @@ class MPSOptions:
     shifting_coefficient: float = SHIFTING_COEFFICIENT_DEFAULT
     buoyancy: str = "full"
     mean_velocity: str = "free"  # MEAN_VELOCITIES
+    position_update: str = "end-of-step"  # POSITION_UPDATES
     viscosity: str = "implicit"
     # The implicit viscous solve's preconditioner: "jacobi" (its diagonal) or "amg" (a reused
     # smoothed-aggregation V-cycle whose iterations do not grow with resolution or dt Pr /
@@ -243,7 +259,8 @@ class MPSOptions:
             raise _err("shifting_coefficient", self.shifting_coefficient, "must be > 0")
         _choice("buoyancy", self.buoyancy, BUOYANCY_FORMS)
         _choice("mean_velocity", self.mean_velocity, MEAN_VELOCITIES)
-        _choice("viscosity", self.viscosity, IMPLICIT_EXPLICIT)
+        _choice("position_update", self.position_update, POSITION_UPDATES)
+        _choice("viscosity", self.viscosity, DIFFUSION_METHODS)
         _choice("viscosity_preconditioner", self.viscosity_preconditioner, PRECONDITIONERS)
         if self.viscosity_preconditioner == "amg" and self.laplacian != "standard":
             raise _err(
@@ -252,7 +269,7 @@ class MPSOptions:
                 f"needs laplacian = standard (got {self.laplacian!r}): its hierarchy is built "
                 "on the standard Laplacian's nearer pairs; use jacobi",
             )
-        _choice("diffusion", self.diffusion, IMPLICIT_EXPLICIT)
+        _choice("diffusion", self.diffusion, DIFFUSION_METHODS)
         c = _number("courant", self.courant)
         if not 0.0 < c <= 1.0:
             raise _err("courant", c, "must be in (0, 1]")

@@ -8,24 +8,51 @@
   at t = 0.005 from the jittered lattice at N = 625 and 2,500, where the seed's method
   reads -0.01 (reports/variants.md, `make compare`). Buoyancy enters as its horizontal
   anomaly (mps.buoyancy), which leaves a pure pressure term out of the momentum
-  equation. Measured 2026-12-17 with the accuracy tier's runs (tests/regression/
-  accuracy_study.py, against the converged reference at t = 0.005): at-particles RMS
-  error of T 0.0104 -> 0.0069 at N = 2,500 and 0.0506 -> 0.0433 at N = 625, order
-  2.29 -> 2.66; the seed's method from the lattice 0.048 -> 0.030. The stratified fluid
-  at rest (T = y, Ra 1e5, Pr 1, to t = 0.06, N = 2,500) peaks at a speed of 1.3
-  (jittered lattice) and 1.6 (relaxed) where the full buoyancy reaches 22
-  (tests/verification/test_mps_buoyancy.py). It does not change the Rayleigh-Taylor
-  overturn: first vrms maximum 0.00687 at t = 132.5 against 0.00684 at 130.5 (N = 625,
-  hex), both about twice the converged 0.00312 (reports/composition.md).
-  The density source's relaxation is "fixed-stiffness" (mps.ppe_sources.rhs_density:
-  the seed's per-step gamma makes the error grow as the step shrinks) and the Courant
-  number 0.1, the largest whose hot_blob error at t = 0.005 is within 10 % of Courant
-  0.05's at N = 2,500 and 10,000 (jittered lattice: 1.07 and 0.84 times it; lattice at
-  2,500: 1.06; at Courant 0.2, 1.34 at 2,500). The linear-solve tolerances are the
-  largest whose change to T at t = 0.005 (N = 2,500, against every solve at 1e-12) stays
-  below 1 % of the at-particles floor, 7.1e-5: PPE 1e-5 (RMS change 1.4e-7; 1e-4 gives
-  9.9e-7), viscosity 1e-7 (2.0e-7; 1e-6 gives 7.5e-7), diffusion 1e-7 (2.2e-7; 1e-6 gives
-  7.5e-6); all three together 3.7e-7. Measured 2026-12-17.
+  equation: the stratified fluid at rest (T = y, Ra 1e5, Pr 1, to t = 0.06, N = 2,500)
+  peaked at a speed of 1.3 (jittered lattice) and 1.6 (relaxed) where the full buoyancy
+  reaches 22 (tests/verification/test_mps_buoyancy.py). The density source's relaxation is
+  "fixed-stiffness" (mps.ppe_sources.rhs_density: the seed's per-step gamma makes the error
+  grow as the step shrinks).
+  Time (issue 18 must 2; measured 2026-12-18, hot_blob at t = 0.005 against the 200/400/800
+  converged reference). The heat centroid y_c = sum T y / sum T, MPS minus reference, is a
+  smooth measure of where the heat is; with the seed's time scheme it moves linearly with the
+  Courant number (N = 2,500, jittered lattice: +7.50e-3 / +4.09e-3 / +3.06e-3 / +2.51e-3 /
+  +2.25e-3 at Courant 0.4 / 0.2 / 0.1 / 0.05 / 0.025). Two first-order errors of opposite
+  sign make that slope: the end-of-step position update (the heat rises too fast; trapezoidal
+  positions alone give +2.70e-3 / +1.16e-3 / +1.73e-3 / +1.99e-3 / +2.15e-3) and the
+  backward-Euler viscosity (the rise responds too slowly; with Crank-Nicolson viscosity too,
+  +4.56e-3 / +2.12e-3 / +2.34e-3 / +2.15e-3 at 0.4 to 0.05: flat from Courant 0.2). At
+  N = 10,000 the same two errors cancelled against the spatial lag of the heat, so the
+  previous best preset's RMS error grew as the step shrank (2.00e-3 / 2.39e-3 / 2.46e-3 at
+  Courant 0.1 / 0.05 / 0.025), towards the limit that the trapezoidal run approaches from
+  above (2.76e-3 at 0.025). So the preset takes position_update = "trapezoidal" and viscosity
+  = "crank-nicolson" (mps.options), and the corrected-normalised Laplacian, whose rows are
+  exact for linear fields and for |r|^2 on the shifted particles (the standard one's lattice
+  normalisation is about 1 % off there at every N, which stalled the error between 10,000 and
+  40,000, and it gives the onset rates of issue 18 must 8, tests/verification/test_onset.py).
+  At-particles RMS error of T at t = 0.005 with this preset, the mean over jittered-lattice
+  seeds 0, 1, 2 (one run where marked 1), and from the lattice:
+
+  | start, N | Courant 0.8 | 0.4 | 0.2 | 0.1 | 0.05 |
+  |---|---|---|---|---|---|
+  | jittered, 2,500 | 2.08e-2 | 1.05e-2 | 5.81e-3 | 5.41e-3 | 5.37e-3 |
+  | jittered, 10,000 | 8.17e-3 (1) | 2.58e-3 (1) | 1.63e-3 | 1.65e-3 | 1.53e-3 |
+  | lattice, 2,500 | 1.96e-2 | 1.28e-2 | 7.32e-3 | 6.35e-3 | 6.20e-3 |
+  | lattice, 10,000 | | 3.19e-3 | 2.52e-3 | 2.53e-3 | 2.67e-3 |
+
+  At one Courant number the seeds at 10,000 differ by up to 0.6e-3 (1.33e-3 to 1.94e-3 at
+  0.1, 1.26e-3 to 1.72e-3 at 0.05), so the 10,000 rows are flat from Courant 0.2 within that
+  spread, and a single run's rise of 5 % (the lattice, 0.1 to 0.05) is inside it. The
+  Courant number is 0.1, the largest whose error is within 10 % of Courant 0.05's at both N
+  from both starts (1.01, 1.07, 1.02, 0.95); at 0.2 the lattice at 2,500 reads 1.18 times
+  it (from the jittered lattice alone 0.2 would do: 1.08 and 1.07).
+  The linear-solve tolerances are the largest whose change to T at t = 0.005 (N = 2,500,
+  jittered lattice, against every solve at 1e-12) stays below 7.1e-7, 1 % of the
+  at-particles floor 7.1e-5. RMS change of T with this preset (measured 2026-12-18; with the
+  preset of 2026-12-17 in brackets): PPE 1e-6 7.3e-9, 1e-5 1.5e-7 (1.4e-7), 1e-4 1.1e-6
+  (9.9e-7); viscosity 1e-8 1.8e-8, 1e-7 2.7e-7 (2.0e-7), 1e-6 1.5e-6 (7.5e-7); diffusion
+  1e-8 7.4e-8, 1e-7 5.2e-7 (2.2e-7), 1e-6 5.0e-6 (7.5e-6); all three at 1e-5 / 1e-7 / 1e-7
+  together 6.6e-7 (3.7e-7). So PPE 1e-5, viscosity 1e-7, diffusion 1e-7.
 - "stokes": the best preset for a flow in the Stokes limit (a viscous step dt Pr / l0^2 >>
   1, as in the Rayleigh-Taylor benchmark: 42 at N = 625, 119 at 2,500). The best preset's
   non-incremental splitting leaves a wall slip of dt |grad p|, which is then O(1): its
@@ -71,19 +98,31 @@ PRESETS: dict[str, dict[str, Any]] = {
         "shifting": "fickian",
         "buoyancy": "horizontal-anomaly",
         "ppe_relaxation_scaling": "fixed-stiffness",
+        "laplacian": "corrected-normalised",
+        "position_update": "trapezoidal",
+        "viscosity": "crank-nicolson",
         "courant": 0.1,
         "ppe_tolerance": 1e-5,
         "viscosity_tolerance": 1e-7,
         "diffusion_tolerance": 1e-7,
     },
-}
-# The best preset's method with the pressure in the provisional step (docstring): the
-# density source's relaxation scaling does not act on the mixed source, so it is left out.
-PRESETS["stokes"] = {
-    **{k: v for k, v in PRESETS["best"].items() if k != "ppe_relaxation_scaling"},
-    "ppe_source": "mixed",
-    "pressure_increment": 0.99,
-    "viscosity_preconditioner": "amg",
+    # The best preset of 2026-12-17 (before its time scheme and Laplacian) with the pressure
+    # in the provisional step (docstring). The density source's relaxation scaling does not
+    # act on the mixed source; the reused AMG is built on the standard Laplacian; and
+    # backward-Euler viscosity damps the stiff modes of the Stokes limit, which
+    # Crank-Nicolson keeps at amplification -1.
+    "stokes": {
+        "gradient": "corrected",
+        "shifting": "fickian",
+        "buoyancy": "horizontal-anomaly",
+        "courant": 0.1,
+        "ppe_tolerance": 1e-5,
+        "viscosity_tolerance": 1e-7,
+        "diffusion_tolerance": 1e-7,
+        "ppe_source": "mixed",
+        "pressure_increment": 0.99,
+        "viscosity_preconditioner": "amg",
+    },
 }
 
 # Options that say where a run starts and how it is run, not which method it is.

@@ -168,7 +168,7 @@ class Stepper:
         self.implicit_iterations: dict[str, int] = {}  # last BiCGSTAB count per phase
         # The viscous solves' reused AMG, one per velocity component (mps.viscous_amg).
         self.viscous_preconditioners: dict[str, ViscousPreconditioner] = {}
-        if options.viscosity_preconditioner == "amg" and scheme.viscosity == "implicit":
+        if options.viscosity_preconditioner == "amg" and scheme.viscosity != "explicit":
             self.viscous_preconditioners = {c: ViscousPreconditioner() for c in "uv"}
         self.ppe_totals = [0, 0, 0.0]  # solves, iterations, largest residual (every step)
         self._static: Neighbourhood | None = None  # reused when nothing moves
@@ -484,6 +484,10 @@ class Stepper:
                 y[:nf] -= dt * dt * gy
                 new.u = u_star - dt * gx
                 new.v = v_star - dt * gy
+                if self.options.position_update == "trapezoidal":
+                    # r^{n+1} = r^n + dt (u^n + u^{n+1}) / 2 (mps.options POSITION_UPDATES).
+                    x[:nf] += 0.5 * dt * (state.u - new.u)
+                    y[:nf] += 0.5 * dt * (state.v - new.v)
             if beta > 0.0:
                 p = beta * state.p + p  # q / dt^2 was the increment
             new.x, new.y, new.p, new.q = x, y, p, q
@@ -510,10 +514,14 @@ class Stepper:
             self._remember_increment("T", state, state.T, new.T, dt)
         removes_mean = sc.flow and self.options.mean_velocity == "zero"
         if removes_mean:
-            # The step's advection moved the fluid by dt (u, v) of the corrected velocity; the
-            # shift that follows re-samples the fields where it moves the particles, so it
-            # carries no fluid and its mean displacement is not the fluid's.
-            advected = (float(new.u.mean()), float(new.v.mean()))
+            # The step's advection moved the fluid by dt times the velocity of its position
+            # update (the corrected one, or the trapezoidal mean with u^n); the shift that
+            # follows re-samples the fields where it moves the particles, so it carries no
+            # fluid and its mean displacement is not the fluid's.
+            moved_u, moved_v = new.u, new.v
+            if self.options.position_update == "trapezoidal":
+                moved_u, moved_v = 0.5 * (state.u + new.u), 0.5 * (state.v + new.v)
+            advected = (float(moved_u.mean()), float(moved_v.mean()))
         if sc.shifts:
             with self.timer.phase("shifting"):
                 shifting.shift(self, new, hood, dt)
@@ -526,11 +534,11 @@ class Stepper:
     def remove_mean_motion(self, new: State, dt: float, advected: tuple[float, float]) -> None:
         """Option mean_velocity = "zero" (mps.options MEAN_VELOCITIES), in place on `new`: the
         fluid's mean velocity is removed, and so is the step's mean advection dt `advected`
-        (the mean corrected velocity before any shift), so that the fluid, not the particles,
-        keeps its centroid, as the exact flow in a closed box does. The shift's own mean
-        displacement stays: it moved particles through the fields (each one's values
-        re-sampled where it went), not fluid, and moving them back without that re-sampling
-        would displace T."""
+        (the mean velocity the step moved the fluid by, before any shift), so that the fluid,
+        not the particles, keeps its centroid, as the exact flow in a closed box does. The
+        shift's own mean displacement stays: it moved particles through the fields (each one's
+        values re-sampled where it went), not fluid, and moving them back without that
+        re-sampling would displace T."""
         nf = self.system.n_fluid
         new.u = new.u - new.u.mean()
         new.v = new.v - new.v.mean()

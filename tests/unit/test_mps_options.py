@@ -43,6 +43,10 @@ def test_defaults_give_the_seed_lattice():
         ({"pressure_increment": 1.01}, "pressure_increment"),
         ({"pressure_increment": "half"}, "pressure_increment"),
         ({"mean_velocity": "removed"}, "mean_velocity = 'removed': allowed: free, zero"),
+        (
+            {"position_update": "midpoint"},
+            "position_update = 'midpoint': allowed: end-of-step, trapezoidal",
+        ),
     ],
 )
 def test_bad_values_name_the_option(changes, option):
@@ -66,6 +70,7 @@ def test_defaults_are_the_seed_method():
         "none",
     )
     assert o.mean_velocity == "free"
+    assert o.position_update == "end-of-step"
 
 
 def test_variants_from_toml_and_recorded(tmp_path: Path):
@@ -129,6 +134,11 @@ def test_presets_resolve_to_their_documented_options():
         "horizontal-anomaly",
         "fixed-stiffness",
     )
+    assert (best.laplacian, best.position_update, best.viscosity) == (
+        "corrected-normalised",
+        "trapezoidal",
+        "crank-nicolson",
+    )
     assert best.courant == 0.1
     assert [best.solve_tolerance(s) for s in ("ppe", "viscosity", "diffusion")] == [
         1e-5,
@@ -139,13 +149,17 @@ def test_presets_resolve_to_their_documented_options():
     changed = {k for k, v in best.to_dict().items() if v != MPSOptions().to_dict()[k]}
     assert changed == set(PRESETS["best"])
     assert best.method == "best" and MPSOptions().method == "seed"
-    # stokes: the best preset's values, the mixed source and the pressure increment in
-    # place of the density source's relaxation scaling (which does not act on it).
+    # stokes: the best preset's operators and tolerances, the mixed source and the pressure
+    # increment in place of the density source's relaxation scaling (which does not act on
+    # it), and the seed's standard Laplacian, backward-Euler viscosity and end-of-step
+    # positions (its reused AMG needs the first; the Stokes limit's stiff modes the second).
     stokes = MPSOptions.from_dict({"method": "stokes"})
     assert (stokes.ppe_source, stokes.pressure_increment) == ("mixed", 0.99)
     assert stokes.ppe_relaxation_scaling == MPSOptions().ppe_relaxation_scaling
-    expected = {k: v for k, v in PRESETS["best"].items() if k != "ppe_relaxation_scaling"}
-    assert {k: getattr(stokes, k) for k in expected} == expected
+    seeds = ("laplacian", "position_update", "viscosity")
+    assert [getattr(stokes, k) for k in seeds] == [getattr(MPSOptions(), k) for k in seeds]
+    same = set(PRESETS["best"]) - {"ppe_relaxation_scaling", *seeds}
+    assert {k: getattr(stokes, k) for k in same} == {k: PRESETS["best"][k] for k in same}
     assert stokes.method == "stokes"
 
 

@@ -66,7 +66,9 @@ HYDROSTATIC_LONG = scene_text(
         # speed 1.06, 0.047 at t = 0.06 (with the preset's fixed-stiffness relaxation and
         # Courant 0.1; 1.28 before them). With the full buoyancy the same run peaked at
         # 22.3 (16.7 at t = 0.06); the relaxed arrangement 1.57 against 22.9 (both before
-        # them). Bound 1.3 x measured.
+        # them). With the preset's trapezoidal positions, Crank-Nicolson viscosity and
+        # corrected-normalised Laplacian (2026-12-18): 1.06 again, 0.029 at t = 0.06.
+        # Bound 1.3 x measured.
         ("horizontal-anomaly", 1.3 * 1.06),
     ],
 )

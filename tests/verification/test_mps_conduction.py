@@ -70,3 +70,52 @@ def test_decay_rate_converges(diffusion):
     assert fine < coarse
     assert fine < 1.3 * 8.93e-4
     assert order > 1.6  # measured 1.87 (implicit) and 2.0 (explicit)
+
+
+# ----------------------------------------------------------------- order in time
+# diffusion = "crank-nicolson" (mps.options DIFFUSION_METHODS). On fixed particles the space
+# error is the same at every step size, so the differences of the decay rate between step
+# sizes dt, dt/2, dt/4 are the time error's. Measured 2026-12-18 at N = 400, steps 2e-3, 1e-3,
+# 5e-4, 2.5e-4 (the diagnostics interval sets the step here), solves to 1e-12: backward Euler's
+# differences -0.180 / -0.092 / -0.046 (order 0.97 / 0.99), Crank-Nicolson's +1.81e-3 /
+# +4.53e-4 / +1.13e-4 (order 2.000 / 2.000), 100 to 400 times smaller.
+TIME_STEPS = (2e-3, 1e-3, 5e-4, 2.5e-4)
+
+
+def _rate_at_step(diffusion: str, dt: float) -> float:
+    scene = loads_scene(
+        scene_text(
+            "conduction",
+            "time.end=0.02",
+            "time.outputs=[0.0, 0.01, 0.02]",
+            f"time.diagnostics_interval={dt}",
+        )
+    )
+    ds = run_mps(
+        scene, MPSOptions(particles=400, diffusion=diffusion, tolerance=1e-12), progress=False
+    )
+    fluid = ds.kind.values == 0
+    x, y = ds.x.values[0][fluid], ds.y.values[0][fluid]
+    mode = np.sin(np.pi * x) * np.sin(np.pi * y)
+    a1, a2 = ((ds["T"].values[k][fluid] * mode).sum() / (mode * mode).sum() for k in (1, 2))
+    return float(-np.log(a2 / a1) / 0.01)
+
+
+@pytest.mark.parametrize("diffusion, order", [("implicit", 1.0), ("crank-nicolson", 2.0)])
+def test_the_time_error_has_the_methods_order(diffusion: str, order: float):
+    rates = [_rate_at_step(diffusion, dt) for dt in TIME_STEPS]
+    diffs = np.diff(rates)
+    observed = np.log2(diffs[:-1] / diffs[1:])
+    assert np.all(np.abs(observed - order) < 0.1), (rates, observed)  # measured within 0.03
+
+
+def test_crank_nicolson_keeps_the_steady_linear_profile():
+    """T = y between walls at 0 and 1 (insulated sides) is steady: the fixed wall values enter
+    both halves of the step, and a wrong share of them would move T."""
+    scene = loads_scene(
+        scene_text("hydrostatic", "physics.Ra=0.0", "time.end=0.01", "time.outputs=[0.0, 0.01]")
+    )
+    ds = run_mps(scene, MPSOptions(particles=400, diffusion="crank-nicolson"), progress=False)
+    fluid = ds.kind.values == 0
+    drift = np.abs(ds["T"].values[-1][fluid] - ds.y.values[-1][fluid])
+    assert float(drift.max()) < 1e-6, float(drift.max())

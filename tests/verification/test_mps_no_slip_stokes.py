@@ -73,7 +73,9 @@ def test_mps_stokes_preset_walls_hold_the_rayleigh_taylor_layer(coarse_grid_vrms
     strict=True,
     reason="measured 2026-12-17: MPS best N = 625 vrms(t = 50) 1.43e-3 against the "
     "projection's 6.2e-4 on 16 cells (3.2e-4 on 64): the non-incremental splitting lets "
-    "the no-slip walls slip in the Stokes limit (module docstring)",
+    "the no-slip walls slip in the Stokes limit (module docstring); 1.20e-3 with the preset's "
+    "trapezoidal positions, Crank-Nicolson viscosity and corrected-normalised Laplacian "
+    "(2026-12-18)",
 )
 def test_mps_best_preset_walls_hold_the_rayleigh_taylor_layer(coarse_grid_vrms):
     measured = _mps_vrms("best")

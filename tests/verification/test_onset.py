@@ -203,32 +203,34 @@ def _mps_mode_rate(
     return mode_growth_rate(ds, Lx)
 
 
-BEST_LINEAR_FAILS = pytest.mark.xfail(
-    strict=True,
-    reason="measured 2026-12-18, best preset from the lattice, amplitude 1e-3: sigma +4.85 "
-    "at 0.8 Ra_c (theory -3.53: the mode grows below onset) and +11.5 at 1.25 Ra_c (theory "
-    "+4.21) at N = 900; +7.82 / +11.3 at N = 3,600 and +7.81 / +8.80 at 14,400: it does not "
-    "converge. The same at amplitude 1e-6 (Fickian shifting, whose displacement is second "
-    "order in the amplitude, is what hides it at 0.1). Cause: the standard Laplacian is not "
-    "exact for a linear field on displaced particles. On the lattice displaced by e times "
-    "the mode's own flow it gives the conductive state a source of +5.96 e / +10.3 e on the "
-    "mode at N = 900 / 3,600, most of it from the wall layer, against the mode's own "
-    "diffusion -19.7 e (test_mps_operators.py); the LSMPS Laplacian gives 0 there and the "
-    "sign right here (test below). "
-    "Strict, so the test reports when the best preset gets it right.",
-)
+# The best preset (mps.presets: the corrected-normalised Laplacian, trapezoidal positions,
+# Crank-Nicolson viscosity), amplitude 1e-3, measured 2026-12-18 against theory: unit box
+# 0.8 / 1.25 Ra_c +0.89 % / +4.79 % at N = 3,600 and +9.60 % / +10.09 % at 900 (order in l0
+# 3.4 / 1.1); 2 x 1 box 0.8 / 1.5 Ra_c(2) = 608.8 / 1141.5 +1.80 % / +4.69 % at N = 3,528.
+# The best preset before them (standard Laplacian, end-of-step positions, backward-Euler
+# viscosity) grew the mode below onset: sigma +4.85 at 0.8 Ra_c (theory -3.53) and +11.5 at
+# 1.25 Ra_c (theory +4.21) at N = 900, +7.82 / +11.3 at 3,600 and +7.81 / +8.80 at 14,400,
+# not converging. Cause: the standard Laplacian is not exact for a linear field on displaced
+# particles; on the lattice displaced by e times the mode's own flow it gives the conductive
+# state a source of +5.96 e / +10.3 e on the mode at N = 900 / 3,600, most of it from the
+# wall layer, against the mode's own diffusion -19.7 e (test_mps_operators.py).
+BEST_LINEAR_CASES = [(1.0, BELOW, 3600), (1.0, ABOVE, 3600), (2.0, BELOW, 3528), (2.0, 1.5, 3528)]
 
 
-@pytest.mark.parametrize("ra_factor", [BELOW, ABOVE])
-@BEST_LINEAR_FAILS
-def test_mps_best_preset_linear_onset_rate(ra_factor: float):
-    """Issue 18 must 8's target: within 5 % of linear theory at N <= 3,600."""
-    sigma = _mps_mode_rate(ra_factor)
-    theory = linear_growth_rate(ra_factor)
+@pytest.mark.parametrize("Lx, ra_factor, particles", BEST_LINEAR_CASES)
+def test_mps_best_preset_linear_onset_rate(Lx: float, ra_factor: float, particles: int):
+    """Issue 18 must 8: within 5 % of linear theory at N <= 3,600, in two aspect ratios."""
+    sigma = _mps_mode_rate(ra_factor, particles=particles, Lx=Lx)
+    theory = linear_growth_rate(ra_factor, Lx=Lx)
     assert abs(sigma - theory) / abs(theory) < 0.05, (sigma, theory)
 
 
-# The best preset with a consistent Laplacian for heat diffusion only (heat_laplacian; the
+# What made the Laplacian the cause, on the best preset of before (OLD_BEST: the standard
+# viscous Laplacian, end-of-step positions, backward-Euler viscosity).
+OLD_BEST = {"laplacian": "standard", "position_update": "end-of-step", "viscosity": "implicit"}
+
+
+# OLD_BEST with a consistent Laplacian for heat diffusion only (heat_laplacian; the
 # viscous Laplacian stays the standard one), amplitude 1e-3, measured 2026-12-18 against
 # theory:
 # - "corrected" (the standard Laplacian made exact for linear fields): unit box, 0.8 / 1.25
@@ -248,27 +250,13 @@ CONSISTENT_HEAT_CASES = [
 
 
 @pytest.mark.parametrize("heat_laplacian, Lx, ra_factor, particles", CONSISTENT_HEAT_CASES)
-def test_mps_best_with_a_consistent_heat_laplacian_has_the_linear_onset_rate(
+def test_mps_old_best_with_a_consistent_heat_laplacian_has_the_linear_onset_rate(
     heat_laplacian: str, Lx: float, ra_factor: float, particles: int
 ):
-    """Issue 18 must 8: within 5 % of linear theory at N <= 3,600 (measured above)."""
-    sigma = _mps_mode_rate(ra_factor, particles=particles, Lx=Lx, heat_laplacian=heat_laplacian)
-    theory = linear_growth_rate(ra_factor, Lx=Lx)
-    assert abs(sigma - theory) / abs(theory) < 0.05, (sigma, theory)
-
-
-# The best preset with laplacian = corrected-normalised for viscosity and heat (the linear-
-# corrected Laplacian with each row's own second moment), amplitude 1e-3, measured
-# 2026-12-18: unit box 0.8 / 1.25 Ra_c +10.0 % / +10.4 % at N = 900 and +1.0 % / +4.9 % at
-# 3,600 (order in l0 3.3 / 1.1); 2 x 1 box 0.8 / 1.5 Ra_c(2) +1.9 % / +4.7 % at 3,528.
-CORRECTED_NORMALISED_CASES = [(1.0, BELOW, 3600), (1.0, ABOVE, 3600), (2.0, 1.5, 3528)]
-
-
-@pytest.mark.parametrize("Lx, ra_factor, particles", CORRECTED_NORMALISED_CASES)
-def test_mps_best_with_the_corrected_normalised_laplacian_has_the_linear_onset_rate(
-    Lx: float, ra_factor: float, particles: int
-):
-    """Issue 18 must 8 with the candidate for the best preset's Laplacian: within 5 %."""
-    sigma = _mps_mode_rate(ra_factor, particles=particles, Lx=Lx, laplacian="corrected-normalised")
+    """The cause of issue 18 must 8: a consistent heat Laplacian alone brings the old best
+    preset within 5 % of linear theory at N <= 3,600 (measured above)."""
+    sigma = _mps_mode_rate(
+        ra_factor, particles=particles, Lx=Lx, heat_laplacian=heat_laplacian, **OLD_BEST
+    )
     theory = linear_growth_rate(ra_factor, Lx=Lx)
     assert abs(sigma - theory) / abs(theory) < 0.05, (sigma, theory)
