@@ -12,10 +12,17 @@ from mps.scene import load_scene
 
 # The seed's method, and the stokes preset, whose pressure p^n enters the next step (the
 # incremental splitting) and so must come back from the checkpoint exactly; and the stokes
-# preset with the viscous AMG, whose reused hierarchies (one per velocity component) must too.
+# preset with the viscous AMG, whose reused hierarchies (one per velocity component) must too;
+# and the best preset, whose trapezoidal positions and Crank-Nicolson viscosity take u^n into
+# the step.
 @pytest.mark.parametrize(
     "method, more",
-    [("seed", {}), ("stokes", {}), ("stokes", {"viscosity_preconditioner": "amg"})],
+    [
+        ("seed", {}),
+        ("best", {}),
+        ("stokes", {}),
+        ("stokes", {"viscosity_preconditioner": "amg"}),
+    ],
 )
 def test_plain_checkpointed_and_resumed_runs_are_equal(tmp_path: Path, method: str, more):
     scene = load_scene("hot_blob", ["time.end=0.003", "time.outputs=[0.0, 0.001, 0.003]"])
