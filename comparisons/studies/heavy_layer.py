@@ -38,6 +38,7 @@ from comparisons.plots import (
 )
 from comparisons.store import RunSpec
 from comparisons.studies.common import (
+    ARRANGEMENT_NAMES,
     StudyResult,
     StudySettings,
     format_number,
@@ -80,6 +81,18 @@ VARIANT_SOLVER = "mps best"  # its name in the steady table
 VARIANT_LABEL = f"{VARIANT_SOLVER} heavy_layer"
 # The same variant's benard run: its steady Nu and vrms beside the seed's method's.
 VARIANT_BENARD_LABEL = f"{VARIANT_SOLVER} benard"
+# The best preset's heavy layer also from the jittered lattice, at the heavy layer's counts:
+# how much of its answer is the start, not the method (ARRANGEMENT_CHECK_REASON).
+ARRANGEMENT_CHECK = "jitter"
+VARIANT_CHECK_SOLVER = f"{VARIANT_SOLVER} {ARRANGEMENT_CHECK}"
+ARRANGEMENT_CHECK_REASON = (
+    "from arrangement (a) at N = 10,000 the best preset's first maximum came at t = 0.235 "
+    "where FiPy's is at 0.118 (2026-12-18): that start seeds a two-roll flow (v on "
+    "cos(2 pi x) sin(pi y) 7.1e-2 at t = 0.02, against 1.2e-3 from the lattice) that "
+    "grows by about 3.5x per 0.02 and holds back the one-roll mode, which from the lattice "
+    "or the jittered lattice grows as FiPy's does (kinetic energy 0.10 -> 5.5 from t = 0.06 "
+    "to 0.08 from the lattice, FiPy at 64 x 64 0.070 -> 3.7)"
+)
 # End time of both scenes in this study (the seed gives none); chosen from the runs, see
 # END_TIME_REASON, which the report prints.
 END_TIME = 0.6
@@ -105,10 +118,16 @@ class HeavyPlan:
     benard_counts: tuple[int, ...] = ()
     # ... and the heavy layer, for its converged measures at two resolutions.
     heavy_counts: tuple[int, ...] = ()
+    # The counts the best preset's heavy layer also runs at from ARRANGEMENT_CHECK.
+    check_counts: tuple[int, ...] = ()
 
 
 def plan(quick: bool) -> HeavyPlan:
-    counts = {"benard_counts": (625, 2500), "heavy_counts": (2500, 10000)}
+    counts = {
+        "benard_counts": (625, 2500),
+        "heavy_counts": (2500, 10000),
+        "check_counts": (2500, 10000),
+    }
     if quick:
         return HeavyPlan(2500, 64, END_TIME, 0.02, ladder=(64, 128), **counts)
     return HeavyPlan(2500, 128, END_TIME, 0.02, ladder=(64, 128, 256), **counts)
@@ -123,6 +142,11 @@ def particle_ladder_label(solver: str, n: int, p: HeavyPlan, scene: str = "benar
     """The label of an MPS run of `scene` at n particles: the plan's own count keeps the
     plain label."""
     return f"{solver} {scene}" if n == p.particles else f"{solver} {scene} N={n}"
+
+
+def check_label(n: int) -> str:
+    """The label of the best preset's heavy-layer run at n particles from ARRANGEMENT_CHECK."""
+    return f"{VARIANT_CHECK_SOLVER} heavy_layer N={n}"
 
 
 # The Benard references are the costliest runs of the ladder (py-pde at 128 x 128: 264 s);
@@ -157,6 +181,11 @@ def study_specs(p: HeavyPlan) -> dict[str, RunSpec]:
             for solver, options in methods:
                 label = particle_ladder_label(solver, n, p, name)
                 specs[label] = mps_spec(scenes[name], n, ARRANGEMENT, label, **options)
+    for n in p.check_counts:
+        label = check_label(n)
+        specs[label] = mps_spec(
+            scenes["heavy_layer"], n, ARRANGEMENT_CHECK, label, **VARIANT_OPTIONS
+        )
     for n in p.ladder:
         if n == p.grid:
             continue
@@ -376,10 +405,19 @@ def ladder_numbers(runs: dict[str, xr.Dataset], p: HeavyPlan) -> dict[str, Any]:
     ]
     fipy_rows = list(rows)
     mps_labels: dict[str, dict[str, str]] = {}
-    for solver in ("mps", VARIANT_SOLVER):
+    methods = (
+        ("mps", p.heavy_counts, lambda n: particle_ladder_label("mps", n, p, "heavy_layer")),
+        (
+            VARIANT_SOLVER,
+            p.heavy_counts,
+            lambda n: particle_ladder_label(VARIANT_SOLVER, n, p, "heavy_layer"),
+        ),
+        (VARIANT_CHECK_SOLVER, p.check_counts, lambda n: check_label(n)),
+    )
+    for solver, counts, label_of in methods:
         method_rows = []
-        for n in p.heavy_counts:
-            label = particle_ladder_label(solver, n, p, "heavy_layer")
+        for n in counts:
+            label = label_of(n)
             if label in runs:
                 method_rows.append(
                     {
@@ -587,7 +625,16 @@ def converged_section(c: dict[str, Any], p: HeavyPlan) -> list[str]:
         "### Measures that can converge",
         "",
         f"FiPy on {', '.join(f'{n} x {n}' for n in p.ladder)}; MPS (both methods, from "
-        f"arrangement (a)) at N = {', '.join(f'{n:,}' for n in p.heavy_counts)}. "
+        f"arrangement (a)) at N = {', '.join(f'{n:,}' for n in p.heavy_counts)}"
+        + (
+            ", and the best preset from the jittered lattice "
+            f"({ARRANGEMENT_NAMES[ARRANGEMENT_CHECK]}) at N = "
+            f"{', '.join(f'{n:,}' for n in p.check_counts)} ({VARIANT_CHECK_SOLVER}), because "
+            f"{ARRANGEMENT_CHECK_REASON}"
+            if p.check_counts
+            else ""
+        )
+        + ". "
         "Heavy fraction above y = "
         f"{HEAVY_HEIGHT:g} and mean height at t = {', '.join(f'{t:g}' for t in EARLY_TIMES)}; "
         f"statistics over the chaotic window t = {CHAOTIC_WINDOW[0]:g} to "

@@ -463,6 +463,13 @@ def test_heavy_layer_study_runs_both_scenes_at_two_particle_counts_for_both_meth
                 assert spec.options["arrangement"] == heavy_layer.ARRANGEMENT
                 gradient = "corrected" if solver != "mps" else "min-reference"
                 assert spec.options["gradient"] == gradient
+        # The best preset's heavy layer from the jittered lattice too, at two counts.
+        assert len(p.check_counts) >= 2
+        for n in p.check_counts:
+            spec = specs[heavy_layer.check_label(n)]
+            assert spec.scene_name == "heavy_layer" and spec.options["particles"] == n
+            assert spec.options["arrangement"] == heavy_layer.ARRANGEMENT_CHECK == "jitter"
+            assert spec.options["gradient"] == "corrected"
 
 
 def test_heavy_layer_study_runs_the_variant_on_both_scenes():
