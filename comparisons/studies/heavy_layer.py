@@ -412,7 +412,7 @@ def ladder_numbers(runs: dict[str, xr.Dataset], p: HeavyPlan) -> dict[str, Any]:
             p.heavy_counts,
             lambda n: particle_ladder_label(VARIANT_SOLVER, n, p, "heavy_layer"),
         ),
-        (VARIANT_CHECK_SOLVER, p.check_counts, lambda n: check_label(n)),
+        (VARIANT_CHECK_SOLVER, p.check_counts, check_label),
     )
     for solver, counts, label_of in methods:
         method_rows = []
