@@ -29,6 +29,17 @@ def last_good_state(record_path: str | Path) -> Path:
     return lastgood_path(str(record_path).removesuffix(FAILURE_SUFFIX))
 
 
+def error_text(record: dict[str, Any], record_path: str | Path | None = None) -> str:
+    """The record's error text; given the record's own path, the last good state it names
+    is restated where it is now (`last_good_state`), so that a report made from a moved
+    store (a fresh clone's copied in) names no other machine's folders."""
+    error = str(record.get("error", ""))
+    stated = record.get("last_good_state")
+    if record_path is not None and stated:
+        error = error.replace(str(stated), str(last_good_state(record_path)))
+    return error
+
+
 def stop_fields(record: dict[str, Any]) -> dict[str, Any] | None:
     """Reason (the stop's description), cause (its short name, e.g. "left_box"), step,
     time, particle and position (None when no particle is to blame) of a run a solver's
@@ -47,9 +58,11 @@ def stop_fields(record: dict[str, Any]) -> dict[str, Any] | None:
     }
 
 
-def failure_details(record: dict[str, Any]) -> dict[str, Any]:
-    """Outcome, reason, step and time of a failure record."""
-    error = str(record.get("error", ""))
+def failure_details(
+    record: dict[str, Any], record_path: str | Path | None = None
+) -> dict[str, Any]:
+    """Outcome, reason, step and time of a failure record (its error text by `error_text`)."""
+    error = error_text(record, record_path)
     stop = stop_fields(record)
     if stop is not None:
         return {
@@ -74,7 +87,7 @@ def failure_lines(failed: dict[str, str | Path]) -> list[str]:
     lines = []
     for label, path in failed.items():
         try:
-            error = failure_record(path).get("error", "")
+            error = error_text(failure_record(path), path)
         except (OSError, ValueError):
             error = "(record unreadable)"
         lines.append(f"- {label}: {error} (record `{path}`)")

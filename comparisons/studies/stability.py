@@ -533,7 +533,7 @@ def failed_run_cells(path: Path) -> dict[str, Any]:
     moved store keeps it) with what is wrong in it. Both of its cells are always set,
     blank without one, so that the table's columns keep one order."""
     record = failure_record(path)
-    cells: dict[str, Any] = {"error": math.nan, **failure_details(record)}
+    cells: dict[str, Any] = {"error": math.nan, **failure_details(record, path)}
     cells["outcome"] = failed_outcome(cells)
     cells["wall_time"] = record.get("wall_time")
     last_good = last_good_state(path)

@@ -619,6 +619,12 @@ def test_a_moved_stores_failed_run_keeps_its_last_good_state(tmp_path):
     assert before["file_problems"] == after["file_problems"] == "none"
     assert after["last_good_state"] == failures.last_good_state(moved)
     assert after["last_good_state"].is_file()
-    assert {k: v for k, v in before.items() if k != "last_good_state"} == {
-        k: v for k, v in after.items() if k != "last_good_state"
+    moved_keys = ("last_good_state", "error_text")
+    assert {k: v for k, v in before.items() if k not in moved_keys} == {
+        k: v for k, v in after.items() if k not in moved_keys
     }
+    # The error text names the last good state where it is now, not where it was made.
+    assert str(tmp_path / "a") not in after["error_text"]
+    assert str(failures.last_good_state(moved)) in after["error_text"]
+    (line,) = failures.failure_lines({"blows up": moved})
+    assert str(tmp_path / "a") not in line and str(failures.last_good_state(moved)) in line
