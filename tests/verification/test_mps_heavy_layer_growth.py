@@ -11,9 +11,10 @@ its composition transport):
     run                                         sigma
     projection 64 x 64 / 128 x 128              199.2 / 194.6   (FiPy 199 / 194)
     MPS best, jittered lattice, N = 2,500       200.4
-    MPS best, lattice, N = 2,500 / 10,000       202.9 / 200.4
-    MPS best, jittered lattice, N = 10,000      198.3
+    MPS best, lattice, N = 2,500 / 10,000       202.9 / 200
+    MPS best, jittered lattice, N = 10,000      198
     MPS best, arrangement (a), N = 10,000       129             (see below)
+    (the 10,000-particle values from kinetic energies printed to two digits)
 
 From the shipped relaxed arrangement (a) at N = 10,000 the same method starts with a
 two-roll flow (v on cos(2 pi x) sin(pi y) 7.1e-2 at t = 0.02, 1.2e-3 from the lattice)
