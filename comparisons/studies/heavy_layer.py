@@ -114,7 +114,8 @@ class HeavyPlan:
     # finding is shown at two or more resolutions, and labelled where they disagree.
     ladder: tuple[int, ...] = ()
     # The particle counts both MPS methods run Benard at, from arrangement (a) (shipped at
-    # these counts, mps.relaxed), for the steady values at two resolutions.
+    # these counts, mps.relaxed), for the steady values at two resolutions and more: the
+    # fluid's mean velocity (issue 18 must 6) is read at three, for its order in l0.
     benard_counts: tuple[int, ...] = ()
     # ... and the heavy layer, for its converged measures at two resolutions.
     heavy_counts: tuple[int, ...] = ()
@@ -124,7 +125,7 @@ class HeavyPlan:
 
 def plan(quick: bool) -> HeavyPlan:
     counts = {
-        "benard_counts": (625, 2500),
+        "benard_counts": (625, 2500, 10000),
         "heavy_counts": (2500, 10000),
         "check_counts": (2500, 10000),
     }

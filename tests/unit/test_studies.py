@@ -453,7 +453,8 @@ def test_heavy_layer_study_runs_both_scenes_at_two_particle_counts_for_both_meth
     for quick in (True, False):
         p = heavy_layer.plan(quick=quick)
         specs = heavy_layer.study_specs(p)
-        assert len(p.benard_counts) >= 2 and p.particles in p.benard_counts
+        # Three Benard counts: the mean velocity's order in l0 needs more than two.
+        assert len(p.benard_counts) >= 3 and p.particles in p.benard_counts
         assert len(p.heavy_counts) >= 2 and p.particles in p.heavy_counts
         counts = [(n, "benard") for n in p.benard_counts]
         for n, scene in counts + [(n, "heavy_layer") for n in p.heavy_counts]:
