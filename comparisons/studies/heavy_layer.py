@@ -42,6 +42,7 @@ from comparisons.studies.common import (
     StudyResult,
     StudySettings,
     format_number,
+    format_order,
     mps_spec,
     read_results,
     study_scene,
@@ -55,6 +56,7 @@ from comparisons.studies.heavy_layer_numbers import (
     CHAOTIC_WINDOW,
     EARLY_TIMES,
     HEAVY_HEIGHT,
+    MEAN_MOTION_MEASURES,
     PEAK_PROMINENCE,
     STEADY_WINDOW,
     converged_measures,
@@ -67,7 +69,7 @@ from comparisons.studies.heavy_layer_numbers import (
     steady_values,
     wall_time,
 )
-from comparisons.studies.measures import AGREEMENT, agreement_label
+from comparisons.studies.measures import AGREEMENT, agreement_label, fit_order
 from comparisons.studies.method_variants import BEST
 from mps.io import KIND_FLUID, read_run
 from mps.relaxed import relaxed_available, relaxed_path
@@ -446,16 +448,22 @@ def ladder_numbers(runs: dict[str, xr.Dataset], p: HeavyPlan) -> dict[str, Any]:
             (f"{n} x {n}", ladder_label(solver, "benard", n, p))
             for n in p.ladder[:BENARD_LADDER_LEVELS]
         ]
+    steady = {
+        label: steady_values(runs[label])
+        for ladder in ladders.values()
+        for _, label in ladder
+        if label in runs
+    }
     for solver, ladder in ladders.items():
         values = [
-            (resolution, steady_values(runs[label]), wall_time(runs[label]))
+            (resolution, steady[label], wall_time(runs[label]))
             for resolution, label in ladder
-            if label in runs
+            if label in steady
         ]
         for resolution, v, w in values:
             benard_rows.append(
                 {"solver": solver, "resolution": resolution}
-                | {name: v[name] for name in BENARD_LADDER_MEASURES}
+                | {name: v[name] for name in BENARD_LADDER_MEASURES + MEAN_MOTION_MEASURES}
                 | {"wall_time": w}
             )
         benard_labels[solver] = {
@@ -468,7 +476,38 @@ def ladder_numbers(runs: dict[str, xr.Dataset], p: HeavyPlan) -> dict[str, Any]:
         "mps_labels": mps_labels,
         "benard_rows": benard_rows,
         "benard_labels": benard_labels,
+        "mean_motion": {
+            solver: mean_motion_ladder(
+                [
+                    (n, steady[label])
+                    for n in p.benard_counts
+                    if (label := particle_ladder_label(solver, n, p)) in steady
+                ]
+            )
+            for solver in ("mps", VARIANT_SOLVER)
+        },
     }
+
+
+# Issue 18 must 6: the fluid's mean velocity below this fraction of vrms at every sample.
+MEAN_MOTION_TARGET = 0.005
+
+
+def mean_motion_ladder(ladder: list[tuple[int, dict[str, float]]]) -> dict[str, Any]:
+    """One MPS method's Benard mean motion (heavy_layer_numbers.mean_motion, in each count's
+    steady_values) at each count, and each measure's order in l0 (l0 ~ N^-1/2), fitted over
+    the counts (nan with fewer than two)."""
+    counts = [n for n, _ in ladder]
+    values = {name: [v[name] for _, v in ladder] for name in MEAN_MOTION_MEASURES}
+    orders = {}
+    for name, series in values.items():
+        finite = [(n, v) for n, v in zip(counts, series) if math.isfinite(v) and v > 0.0]
+        if len(finite) < 2:
+            orders[name] = (math.nan, math.nan)
+            continue
+        fit = fit_order([n**-0.5 for n, _ in finite], [v for _, v in finite])
+        orders[name] = (fit.slope, fit.stderr)
+    return {"counts": counts, "values": values, "orders": orders}
 
 
 def _arrangement_note() -> str:
@@ -667,15 +706,20 @@ def converged_section(c: dict[str, Any], p: HeavyPlan) -> list[str]:
         lines += [
             "",
             "Benard's steady Nu (bottom wall and volume) and vrms of each solver at two "
-            "resolutions (MPS from arrangement (a); labels compare the two finest within "
-            f"{AGREEMENT:.0%}):",
+            "resolutions or more (MPS from arrangement (a); labels compare the two finest within "
+            f"{AGREEMENT:.0%}). The last columns are the MPS fluid's mean velocity over the "
+            "same window, at every diagnostics sample in it: the exact flow's is zero in a "
+            "closed box:",
             "",
-            "| solver | resolution | Nu bottom | Nu volume | vrms | wall s |",
-            "|---|---|---|---|---|---|",
+            "| solver | resolution | Nu bottom | Nu volume | vrms | wall s "
+            "| max abs <v> / vrms | mean abs <v> / vrms | max abs <u> / vrms |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         lines += [
             f"| {r['solver']} | {r['resolution']} | {r['nusselt_bottom']:.5g} "
-            f"| {r['nusselt_volume']:.5g} | {r['vrms']:.5g} | {r['wall_time']:.0f} |"
+            f"| {r['nusselt_volume']:.5g} | {r['vrms']:.5g} | {r['wall_time']:.0f} "
+            + "".join(f"| {_percent(r[name])} " for name in MEAN_MOTION_MEASURES)
+            + "|"
             for r in c["benard_rows"]
         ]
         lines += [""] + [
@@ -683,4 +727,60 @@ def converged_section(c: dict[str, Any], p: HeavyPlan) -> list[str]:
             f"{labels['nusselt_volume']}; vrms {labels['vrms']}."
             for solver, labels in c["benard_labels"].items()
         ]
+        lines += [_mean_motion_line(solver, m) for solver, m in c["mean_motion"].items()]
+        lines += [
+            _flux_line(solver, [r for r in c["benard_rows"] if r["solver"] == solver])
+            for solver in c["mean_motion"]
+        ]
     return lines
+
+
+def _flux_line(solver: str, rows: list[dict[str, Any]]) -> str:
+    """Whether one MPS method's volume Nu agrees with its wall Nu within the wall fit's own
+    error, taken as the fit's change to the next finer count (issue 18 must 6)."""
+    if len(rows) < 2:
+        return f"- {solver} heat flux: one count only, no estimate of the wall fit's error."
+    parts = []
+    for coarse, fine in zip(rows, rows[1:]):
+        gap = coarse["nusselt_volume"] - coarse["nusselt_bottom"]
+        change = fine["nusselt_bottom"] - coarse["nusselt_bottom"]
+        within = "within" if abs(gap) <= abs(change) else "outside"
+        parts.append(
+            f"{coarse['resolution']}: volume - wall {gap:+.3f}, the wall fit's change to "
+            f"{fine['resolution']} {change:+.3f} ({within})"
+        )
+    last = rows[-1]
+    return (
+        f"- {solver} heat flux, Nu volume against the wall fit: "
+        + "; ".join(parts)
+        + f"; {last['resolution']}: volume - wall "
+        f"{last['nusselt_volume'] - last['nusselt_bottom']:+.3f} (no finer count)."
+    )
+
+
+def _percent(fraction: float) -> str:
+    """A fraction as a percentage to two decimals; blank when it was not measured."""
+    return f"{100.0 * fraction:.2f} %" if math.isfinite(fraction) else ""
+
+
+def _mean_motion_line(solver: str, m: dict[str, Any]) -> str:
+    """One MPS method's mean motion against MEAN_MOTION_TARGET, with its order in l0."""
+    if not m["counts"]:
+        return f"- {solver}: mean velocity not measured (no Benard run)."
+    counts = " / ".join(f"{n:,}" for n in m["counts"])
+
+    def series(name: str) -> str:
+        return " / ".join(_percent(v) for v in m["values"][name])
+
+    order = format_order(*m["orders"]["mean_v_max"])
+    order_mean = format_order(*m["orders"]["mean_v_mean"])
+    met = [n for n, v in zip(m["counts"], m["values"]["mean_v_max"]) if v < MEAN_MOTION_TARGET]
+    verdict = (
+        f"below it at N = {', '.join(f'{n:,}' for n in met)}" if met else "above it at every count"
+    )
+    return (
+        f"- {solver} mean velocity (issue 18 must 6, target: max abs <v> / vrms below "
+        f"{MEAN_MOTION_TARGET:.1%} at every sample): max {series('mean_v_max')}, mean "
+        f"{series('mean_v_mean')} at N = {counts}; order in l0 {order} (max), {order_mean} "
+        f"(mean); {verdict}."
+    )

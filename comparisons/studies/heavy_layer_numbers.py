@@ -33,6 +33,8 @@ HEAVY_HEIGHT = 0.1
 PEAK_PROMINENCE = 0.35
 # Steady-state values are means over the last STEADY_WINDOW of a benard run.
 STEADY_WINDOW = 0.1
+# The fluid's mean velocity over a steady window (mean_motion), as fractions of vrms.
+MEAN_MOTION_MEASURES = ("mean_v_max", "mean_v_mean", "mean_u_max")
 BENARD_REFERENCES = ("projection", "fipy", "pypde")  # all support free-slip walls
 
 
@@ -143,7 +145,25 @@ def steady_values(ds: xr.Dataset, window: float = STEADY_WINDOW) -> dict[str, fl
         mean = float(np.mean(values))
         out[name] = mean
         out[f"{name}_spread"] = float((values.max() - values.min()) / abs(mean))
+    out |= mean_motion(ds, last)
     return out
+
+
+def mean_motion(ds: xr.Dataset, samples: np.ndarray) -> dict[str, float]:
+    """The fluid's mean velocity over vrms at the diagnostics' `samples` (issue 18 must 6):
+    max and mean of |<v>| / vrms, max of |<u>| / vrms. In a closed box the exact flow's
+    mean velocity is zero (mps.options MEAN_VELOCITIES); nan for a run without the
+    diagnostic (the grid solvers, whose discrete divergence keeps it at round-off)."""
+    out = {name: math.nan for name in MEAN_MOTION_MEASURES}
+    if "mean_v_over_vrms" not in ds or not samples.any():
+        return out
+    v = np.abs(ds["mean_v_over_vrms"].values[samples])
+    u = np.abs(ds["mean_u_over_vrms"].values[samples])
+    return {
+        "mean_v_max": float(v.max()),
+        "mean_v_mean": float(v.mean()),
+        "mean_u_max": float(u.max()),
+    }
 
 
 def wall_time(ds: xr.Dataset) -> float:

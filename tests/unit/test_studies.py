@@ -629,3 +629,50 @@ def test_a_moved_stores_failed_run_keeps_its_last_good_state(tmp_path):
     assert str(failures.last_good_state(moved)) in after["error_text"]
     (line,) = failures.failure_lines({"blows up": moved})
     assert str(tmp_path / "a") not in line and str(failures.last_good_state(moved)) in line
+
+
+def test_mean_motion_reads_the_fluids_mean_velocity_at_the_samples_given():
+    import xarray as xr
+
+    from comparisons.studies.heavy_layer_numbers import mean_motion
+
+    v = np.array([0.5, -0.02, 0.01, -0.004, 0.003])
+    u = np.array([0.3, 0.001, -0.006, 0.002, 0.0])
+    ds = xr.Dataset(
+        {"mean_v_over_vrms": ("t_diag", v), "mean_u_over_vrms": ("t_diag", u)},
+        coords={"t_diag": np.linspace(0.0, 0.4, 5)},
+    )
+    window = np.array([False, True, True, True, True])  # the first sample is not steady
+    m = mean_motion(ds, window)
+    assert m["mean_v_max"] == pytest.approx(0.02)
+    assert m["mean_v_mean"] == pytest.approx((0.02 + 0.01 + 0.004 + 0.003) / 4)
+    assert m["mean_u_max"] == pytest.approx(0.006)
+    # A grid run has no such diagnostic: nan, not zero.
+    grid = mean_motion(xr.Dataset(coords={"t_diag": np.linspace(0.0, 0.4, 5)}), window)
+    assert all(math.isnan(value) for value in grid.values())
+
+
+def test_mean_motion_ladder_fits_the_order_in_l0():
+    from comparisons.studies.heavy_layer import mean_motion_ladder
+    from comparisons.studies.heavy_layer_numbers import MEAN_MOTION_MEASURES
+
+    # max ~ l0^1 and mean ~ l0^2 with l0 ~ N^-1/2; u not measured at the finest count.
+    ladder = [
+        (
+            n,
+            {
+                "mean_v_max": 0.04 * (625 / n) ** 0.5,
+                "mean_v_mean": 0.01 * 625 / n,
+                "mean_u_max": math.nan if n == 10000 else 0.03,
+            },
+        )
+        for n in (625, 2500, 10000)
+    ]
+    m = mean_motion_ladder(ladder)
+    assert m["counts"] == [625, 2500, 10000]
+    assert set(m["values"]) == set(MEAN_MOTION_MEASURES)
+    assert m["orders"]["mean_v_max"][0] == pytest.approx(1.0)
+    assert m["orders"]["mean_v_mean"][0] == pytest.approx(2.0)
+    assert m["orders"]["mean_u_max"][0] == pytest.approx(0.0, abs=1e-12)  # two finite points
+    assert math.isnan(m["orders"]["mean_u_max"][1])
+    assert math.isnan(mean_motion_ladder(ladder[:1])["orders"]["mean_v_max"][0])
