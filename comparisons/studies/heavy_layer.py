@@ -491,6 +491,25 @@ def ladder_numbers(runs: dict[str, xr.Dataset], p: HeavyPlan) -> dict[str, Any]:
 
 # Issue 18 must 6: the fluid's mean velocity below this fraction of vrms at every sample.
 MEAN_MOTION_TARGET = 0.005
+# Where the mean velocity comes from, measured on restarts of these runs' last states
+# (2026-12-18); the report prints it under the measured lines.
+MEAN_MOTION_CAUSE = (
+    "Where it comes from (restarts of the best preset's steady states, 2026-12-18): each "
+    "step's change of <v> is the net force of the pressure gradient over the fluid "
+    "(correlation 0.999 over 300 steps at N = 625), 96 % of it (rms) from fluid-fluid "
+    "pairs, not from the walls: the difference-form gradient sum_j (p_j - p_i) a_ij does "
+    "not sum to zero over the fluid on irregular particles. Its size is set by l0 and by the "
+    "gradient's radius: the gradient's form (corrected, lsmps, the seed's), the PPE, "
+    "viscosity and heat tolerances, the Courant number (0.05-0.2), the density source, the "
+    "pressure increment, the Laplacian, the viscosity scheme and the shifting coefficient "
+    "leave the mean at N = 625 within 0.86-1.19 % (1.06 % as the preset is; a weaker "
+    "density relaxation, 0.05, doubles it), while re_gradient = 3.1 l0 (2.1 in the preset) "
+    "halves it at N = 625, 2,500 and 10,000 (10,000: max 0.46 %, mean 0.13 % over 850 "
+    "steps, against 1.04 % and 0.26 %). The pairwise-conservative form "
+    "sum_j (a_ij p_j - a_ji p_i), whose fluid-fluid net is zero, is not consistent and blew "
+    "up at N = 625. On hot_blob re_gradient = 3.1 did not lower the error of T (three "
+    "seeds at N = 2,500 and 10,000), so the preset keeps 2.1"
+)
 
 
 def mean_motion_ladder(ladder: list[tuple[int, dict[str, float]]]) -> dict[str, Any]:
@@ -728,6 +747,7 @@ def converged_section(c: dict[str, Any], p: HeavyPlan) -> list[str]:
             for solver, labels in c["benard_labels"].items()
         ]
         lines += [_mean_motion_line(solver, m) for solver, m in c["mean_motion"].items()]
+        lines += [f"- {MEAN_MOTION_CAUSE}."]
         lines += [
             _flux_line(solver, [r for r in c["benard_rows"] if r["solver"] == solver])
             for solver in c["mean_motion"]
