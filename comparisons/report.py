@@ -147,8 +147,11 @@ def study_answers(sections: list[StudyResult]) -> str:
         if mps_rows:
             lines.append(
                 "- **Steady Benard against the references (their mean; N = "
-                f"{heavy['plan'].particles}, arrangement (a))?** " + "; ".join(mps_rows) + ". "
-                "Whether MPS moves toward them from N = 2,500 to 10,000 is the slow test "
+                f"{heavy['plan'].particles}, arrangement (a))?** "
+                + "; ".join(mps_rows)
+                + ". "
+                + benard_ladder_text(heavy.get("converged", {}).get("benard_rows", []))
+                + "From a lattice at N = 2,500 and 10,000 it is the slow test "
                 "tests/validation/test_benard.py (not run by this report; its measured values "
                 "are written in that file)."
             )
@@ -169,6 +172,45 @@ def study_answers(sections: list[StudyResult]) -> str:
     if at_particles:
         lines.append(at_particles)
     return "\n".join(lines) + ("\n" if lines else "")
+
+
+def benard_ladder_text(rows: list[dict[str, Any]]) -> str:
+    """Each MPS method's steady Benard Nu (wall, volume), vrms and largest mean velocity at
+    every count of the heavy-layer study's ladder, beside the references' finest level."""
+    finest: dict[str, dict[str, Any]] = {}
+    for r in rows:
+        if r["solver"] in BENARD_REFERENCES:
+            finest[r["solver"]] = r  # rows run coarse to fine
+    by_method: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        if r["solver"] not in BENARD_REFERENCES:
+            by_method.setdefault(r["solver"], []).append(r)
+    if not by_method:
+        return ""
+
+    def series(method_rows: list[dict[str, Any]], name: str, spec: str) -> str:
+        return " / ".join(format(r[name], spec) for r in method_rows)
+
+    parts = [
+        f"{solver} at {' / '.join(r['resolution'].removeprefix('N = ') for r in method_rows)}: "
+        f"Nu wall {series(method_rows, 'nusselt_bottom', '.3f')}, Nu volume "
+        f"{series(method_rows, 'nusselt_volume', '.3f')}, vrms "
+        f"{series(method_rows, 'vrms', '.2f')}, max |<v>|/vrms "
+        + " / ".join(f"{100.0 * r['mean_v_max']:.2f} %" for r in method_rows)
+        for solver, method_rows in by_method.items()
+    ]
+    text = "By count, from arrangement (a): " + "; ".join(parts)
+    if finest:
+        ref = {
+            name: sum(r[name] for r in finest.values()) / len(finest)
+            for name in ("nusselt_bottom", "nusselt_volume", "vrms")
+        }
+        levels = ", ".join(f"{solver} {r['resolution']}" for solver, r in finest.items())
+        text += (
+            f"; references ({levels}): Nu wall {ref['nusselt_bottom']:.3f}, Nu volume "
+            f"{ref['nusselt_volume']:.3f}, vrms {ref['vrms']:.2f}"
+        )
+    return text + " (the exact flow's mean velocity is zero; issue 18 must 6 asks below 0.5 %). "
 
 
 def at_particles_orders_line(conv_numbers: dict[str, Any], variants: dict[str, Any]) -> str:

@@ -524,3 +524,33 @@ def test_the_report_names_the_default_stores_run_files_relative_to_the_checkout(
     assert table.read_text().splitlines()[1] == (
         "runs/mps/hot_blob-0123abcd.lastgood.nc,at runs/mps/hot_blob-0123abcd.lastgood.nc"
     )
+
+
+def test_the_benard_answer_gives_each_count_beside_the_references_finest_level():
+    from comparisons.report import benard_ladder_text
+
+    def row(solver, resolution, nu, nu_volume, vrms, mean_v_max=float("nan")):
+        return {
+            "solver": solver,
+            "resolution": resolution,
+            "nusselt_bottom": nu,
+            "nusselt_volume": nu_volume,
+            "vrms": vrms,
+            "mean_v_max": mean_v_max,
+        }
+
+    rows = [
+        row("mps best", "N = 625", 5.741, 4.752, 41.72, 0.0359),
+        row("mps best", "N = 2500", 5.057, 4.840, 42.41, 0.0186),
+        row("projection", "64 x 64", 4.884, 4.855, 42.78),
+        row("projection", "128 x 128", 4.870, 4.861, 42.82),
+        row("fipy", "128 x 128", 4.870, 4.863, 42.84),
+    ]
+    text = benard_ladder_text(rows)
+    assert "mps best at 625 / 2500: Nu wall 5.741 / 5.057, Nu volume 4.752 / 4.840" in text
+    assert "max |<v>|/vrms 3.59 % / 1.86 %" in text
+    # The references' finest levels only, averaged: (4.870 + 4.870) / 2, (42.82 + 42.84) / 2.
+    assert (
+        "projection 128 x 128, fipy 128 x 128): Nu wall 4.870, Nu volume 4.862, vrms 42.83" in text
+    )
+    assert benard_ladder_text(rows[2:]) == ""
