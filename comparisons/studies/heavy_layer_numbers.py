@@ -153,7 +153,7 @@ def mean_motion(ds: xr.Dataset, samples: np.ndarray) -> dict[str, float]:
     """The fluid's mean velocity over vrms at the diagnostics' `samples` (issue 18 must 6):
     max and mean of |<v>| / vrms, max of |<u>| / vrms. In a closed box the exact flow's
     mean velocity is zero (mps.options MEAN_VELOCITIES); nan for a run without the
-    diagnostic (the grid solvers, whose discrete divergence keeps it at round-off)."""
+    diagnostic (the grid solvers do not write it)."""
     out = {name: math.nan for name in MEAN_MOTION_MEASURES}
     if "mean_v_over_vrms" not in ds or not samples.any():
         return out
