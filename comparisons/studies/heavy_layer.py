@@ -507,8 +507,11 @@ MEAN_MOTION_CAUSE = (
     "halves it at N = 625, 2,500 and 10,000 (10,000: max 0.46 %, mean 0.13 % over 850 "
     "steps, against 1.04 % and 0.26 %). The pairwise-conservative form "
     "sum_j (a_ij p_j - a_ji p_i), whose fluid-fluid net is zero, is not consistent and blew "
-    "up at N = 625. On hot_blob re_gradient = 3.1 did not lower the error of T (three "
-    "seeds at N = 2,500 and 10,000), so the preset keeps 2.1"
+    "up at N = 625. On hot_blob (jittered lattice, at-particles RMS error of T at "
+    "t = 0.005) re_gradient = 3.1 raises the error at N = 2,500 and is within the seeds' "
+    "spread at 10,000 (three seeds), but lowers it at 40,000 and 160,000 (one seed: "
+    "5.9e-4 and 4.2e-4, against 1.15e-3 and 7.8e-4), so the radius is to be chosen per "
+    "count; the preset keeps 2.1 until it is"
 )
 
 
