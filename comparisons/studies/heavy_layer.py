@@ -509,9 +509,9 @@ MEAN_MOTION_CAUSE = (
     "sum_j (a_ij p_j - a_ji p_i), whose fluid-fluid net is zero, is not consistent and blew "
     "up at N = 625. On hot_blob (jittered lattice, at-particles RMS error of T at "
     "t = 0.005) re_gradient = 3.1 raises the error at N = 2,500 and is within the seeds' "
-    "spread at 10,000 (three seeds), but lowers it at 40,000 and 160,000 (one seed: "
-    "5.9e-4 and 4.2e-4, against 1.15e-3 and 7.8e-4), so the radius is to be chosen per "
-    "count; the preset keeps 2.1 until it is"
+    "spread at 10,000 (three seeds), but lowers it at 40,000 (three seeds: 6.2e-4 against "
+    "1.02e-3) and 160,000 (one seed: 4.2e-4 against 7.8e-4), so the radius is to be chosen "
+    "per count; the preset keeps 2.1 until it is"
 )
 
 
