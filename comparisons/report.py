@@ -27,6 +27,7 @@ from comparisons.studies.common import (
     StudyResult,
     StudySettings,
     format_order,
+    format_percent,
     write_csv,
 )
 from comparisons.studies.heavy_layer_numbers import (
@@ -196,7 +197,7 @@ def benard_ladder_text(rows: list[dict[str, Any]]) -> str:
         f"Nu wall {series(method_rows, 'nusselt_bottom', '.3f')}, Nu volume "
         f"{series(method_rows, 'nusselt_volume', '.3f')}, vrms "
         f"{series(method_rows, 'vrms', '.2f')}, max |<v>|/vrms "
-        + " / ".join(f"{100.0 * r['mean_v_max']:.2f} %" for r in method_rows)
+        + " / ".join(format_percent(r["mean_v_max"], "-") for r in method_rows)
         for solver, method_rows in by_method.items()
     ]
     text = "By count, from arrangement (a): " + "; ".join(parts)

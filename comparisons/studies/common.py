@@ -278,6 +278,13 @@ def format_number(value: Any, spec: str = ".2e", missing: str = "-") -> str:
     return missing
 
 
+def format_percent(fraction: Any, missing: str = "") -> str:
+    """A fraction as a percentage to two decimals; `missing` when it was not measured."""
+    if not (isinstance(fraction, (int, float)) and math.isfinite(fraction)):
+        return missing
+    return f"{100.0 * fraction:.2f} %"
+
+
 def format_order(slope: float, stderr: float, plus_minus: str = "±") -> str:
     """An observed order with its standard error when there is one ("-" if not measured)."""
     order = format_number(slope, ".2f")

@@ -41,8 +41,10 @@ from comparisons.studies.common import (
     ARRANGEMENT_NAMES,
     StudyResult,
     StudySettings,
+    format_counts,
     format_number,
     format_order,
+    format_percent,
     mps_spec,
     read_results,
     study_scene,
@@ -691,7 +693,7 @@ def converged_section(c: dict[str, Any], p: HeavyPlan) -> list[str]:
         + (
             ", and the best preset from the jittered lattice "
             f"({ARRANGEMENT_NAMES[ARRANGEMENT_CHECK]}) at N = "
-            f"{', '.join(f'{n:,}' for n in p.check_counts)} ({VARIANT_CHECK_SOLVER}), because "
+            f"{format_counts(p.check_counts)} ({VARIANT_CHECK_SOLVER}), because "
             f"{ARRANGEMENT_CHECK_REASON}"
             if p.check_counts
             else ""
@@ -740,7 +742,7 @@ def converged_section(c: dict[str, Any], p: HeavyPlan) -> list[str]:
         lines += [
             f"| {r['solver']} | {r['resolution']} | {r['nusselt_bottom']:.5g} "
             f"| {r['nusselt_volume']:.5g} | {r['vrms']:.5g} | {r['wall_time']:.0f} "
-            + "".join(f"| {_percent(r[name])} " for name in MEAN_MOTION_MEASURES)
+            + "".join(f"| {format_percent(r[name])} " for name in MEAN_MOTION_MEASURES)
             + "|"
             for r in c["benard_rows"]
         ]
@@ -781,11 +783,6 @@ def _flux_line(solver: str, rows: list[dict[str, Any]]) -> str:
     )
 
 
-def _percent(fraction: float) -> str:
-    """A fraction as a percentage to two decimals; blank when it was not measured."""
-    return f"{100.0 * fraction:.2f} %" if math.isfinite(fraction) else ""
-
-
 def _mean_motion_line(solver: str, m: dict[str, Any]) -> str:
     """One MPS method's mean motion against MEAN_MOTION_TARGET, with its order in l0."""
     if not m["counts"]:
@@ -793,14 +790,12 @@ def _mean_motion_line(solver: str, m: dict[str, Any]) -> str:
     counts = " / ".join(f"{n:,}" for n in m["counts"])
 
     def series(name: str) -> str:
-        return " / ".join(_percent(v) for v in m["values"][name])
+        return " / ".join(format_percent(v) for v in m["values"][name])
 
     order = format_order(*m["orders"]["mean_v_max"])
     order_mean = format_order(*m["orders"]["mean_v_mean"])
     met = [n for n, v in zip(m["counts"], m["values"]["mean_v_max"]) if v < MEAN_MOTION_TARGET]
-    verdict = (
-        f"below it at N = {', '.join(f'{n:,}' for n in met)}" if met else "above it at every count"
-    )
+    verdict = f"below it at N = {format_counts(met)}" if met else "above it at every count"
     return (
         f"- {solver} mean velocity (issue 18 must 6, target: max abs <v> / vrms below "
         f"{MEAN_MOTION_TARGET:.1%} at every sample): max {series('mean_v_max')}, mean "
